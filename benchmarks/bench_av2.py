@@ -36,7 +36,7 @@ from scgan_zoo.data.build import Av2DatasetConfig, SyntheticSceneLoader, write_a
 from scgan_zoo.data.samples import SampleBuilder, eligible_targets
 from scgan_zoo.data.shards import SPLITS, encode_sample
 from scgan_zoo.geometry import world_to_actor
-from scgan_zoo.render.drivable import signed_distance_field
+from scgan_zoo.render.distance_field import drivable_field
 from scgan_zoo.scene import HEADING, V, X, Y
 from scgan_zoo.sources.argoverse2 import find_scenarios, read_scenario
 
@@ -58,7 +58,7 @@ def profile_stages(scenes, config, time_stride: int, every: int) -> dict[str, fl
             region, _ = builder.region_finder.region(origin, heading, float(state[V]))
             t2 = time.perf_counter()
             region_actor = shapely.transform(region, lambda p, o=origin, h=heading: world_to_actor(p, o, h))
-            signed_distance_field(region_actor, config.drivable_field)
+            drivable_field(region_actor, config.drivable_field)  # the field and its kink cells
             t3 = time.perf_counter()
             sample = builder.build(actor, t)
             t4 = time.perf_counter()

@@ -4,8 +4,11 @@ Regions are realistic drivable areas in the actor frame: unions of buffered, cur
 strips (a few hundred vertices each) on the default field geometry (300 x 200 cells, 0.5 m).
 Predicted points scatter around the lanes, partly off-road (``--spread``: 1 m by default, 2 m
 for a harsh case with many points far off the road).
-Prints one JSON object with points/s of the exact path and of the fast path under three
-`FieldLookup` settings, each with its speed-up, exact-fallback share and |fast - exact|.
+The fast path's inputs are built as the datasets build them (`render.distance_field.drivable_field`:
+the field plus its kink cells and boundary segments). Prints one JSON object with points/s of the
+exact path and of the fast path with the stored refinement (the metrics' default) and, for
+comparison, without it (runtime kink test with shapely fallbacks; plain bilinear), each with its
+speed-up, refined and exact-fallback shares and |fast - exact|.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_metrics.py [--batch 64 --samples 20 --steps 8 --device cpu]
 
@@ -23,10 +26,11 @@ import numpy as np
 import shapely
 import torch
 
+from scgan_zoo.data.datamodule import collate_drivable
 from scgan_zoo.data.schema import default_drivable_field
-from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.metrics import FieldLookup, OffRoadDistance
-from scgan_zoo.metrics.functional import exact_offroad_distance, fast_offroad_distance
+from scgan_zoo.metrics.functional import BoundaryRefinement, exact_offroad_distance, fast_offroad_distance
+from scgan_zoo.render.distance_field import drivable_field
 
 
 def lane_region(rng: np.random.Generator, n_lanes: int = 4) -> shapely.Geometry:
@@ -42,15 +46,6 @@ def lane_region(rng: np.random.Generator, n_lanes: int = 4) -> shapely.Geometry:
         xy = np.stack([x0 + c * s - sn * lateral, c * lateral + sn * s], -1)
         strips.append(shapely.buffer(shapely.LineString(xy), rng.uniform(1.7, 5.5), quad_segs=4))
     return shapely.union_all(strips)
-
-
-def signed_field(region: shapely.Geometry, geometry: RasterGeometry) -> np.ndarray:
-    """Reference signed distance [H, W] at the pixel centres, negative inside (stored as float16)."""
-    gx, gy = (a.numpy().astype(np.float64) for a in geometry.cell_axes(dtype=torch.float64))
-    x, y = np.meshgrid(gx, gy, indexing="ij")
-    d = shapely.distance(region.boundary, shapely.points(x.ravel(), y.ravel())).reshape(x.shape)
-    inside = shapely.contains_xy(region, x, y)
-    return np.where(inside, -d, d).astype(np.float16)
 
 
 def predicted_points(rng: np.random.Generator, K: int, T: int, spread: float) -> np.ndarray:
@@ -93,11 +88,13 @@ def main() -> None:
     geometry = default_drivable_field()
     B, K, T = args.batch, args.samples, args.steps
     base = [lane_region(rng) for _ in range(args.distinct_regions)]
-    base_fields = [signed_field(r, geometry) for r in base]
+    base_fields = [drivable_field(r, geometry) for r in base]
     pick = np.arange(B) % len(base)
     wkb = [shapely.to_wkb(base[i]) for i in pick]
     device = torch.device(args.device)
-    dist_field = torch.from_numpy(np.stack([base_fields[i] for i in pick])).float().to(device)
+    fields = collate_drivable([base_fields[i].sample_entries() for i in pick])
+    dist_field = fields["drivable_dist"].float().to(device)
+    refinement = BoundaryRefinement(*(fields[k].to(device) for k in BoundaryRefinement.KEYS))
     preds = torch.from_numpy(np.stack([predicted_points(rng, K, T, args.spread) for _ in pick])).float().to(device)
     points = preds.reshape(B, K * T, 2)
     n_points = B * K * T
@@ -106,20 +103,31 @@ def main() -> None:
     t_exact = timed(lambda: exact_offroad_distance(points, wkb), args.repeats, device)
     exact, _ = exact_offroad_distance(points, wkb)
     variants = {
-        "fast_default": FieldLookup(),  # what the metrics use
-        "fast_trust_far": FieldLookup(exact_beyond=None),  # fine here: these fields are exact everywhere
-        "bilinear_only": FieldLookup(kink_tol=None, exact_beyond=None),
+        "fast_refined": (FieldLookup(), refinement),  # what the metrics use on datamodule batches
+        "fast_runtime_guard": (FieldLookup(), None),  # no stored refinement: shapely for kink cells
+        "bilinear_only": (FieldLookup(kink_tol=None), None),
     }
     results = {}
-    for name, lookup in variants.items():
-        t = timed(lambda lookup=lookup: fast_offroad_distance(points, dist_field, geometry, wkb, lookup), args.repeats, device)
-        fast, _, fallback = fast_offroad_distance(points, dist_field, geometry, wkb, lookup, return_fallback=True)
+    for name, (lookup, refine) in variants.items():
+
+        def run(lookup=lookup, refine=refine):
+            return fast_offroad_distance(points, dist_field, geometry, wkb, lookup, True, refine)
+
+        t = timed(run, args.repeats, device)
+        fast, _, fallback = run()
+        if refine is not None:
+            rc = geometry.to_pixel(points).floor()
+            cell = rc[..., 0].clamp(0, geometry.height - 2) * geometry.width + rc[..., 1].clamp(0, geometry.width - 2)
+            refined = refine.kink_index.reshape(B, -1).gather(1, cell.long()) > 0
+        else:
+            refined = torch.zeros_like(fallback)
         err = (fast - exact).abs()
         results[name] = {
-            "lookup": {"kink_tol": lookup.kink_tol, "exact_beyond": lookup.exact_beyond},
+            "lookup": {"kink_tol": lookup.kink_tol, "exact_beyond": lookup.exact_beyond, "refinement": refine is not None},
             "points_per_s": n_points / t,
             "ms": 1e3 * t,
             "speedup_vs_exact": t_exact / t,
+            "refined_fraction": float(refined.float().mean()),
             "fallback_fraction": float(fallback.float().mean()),
             "max_abs_diff_m": float(err.max()),
             "p99_abs_diff_m": float(err.quantile(0.99)),
@@ -127,7 +135,7 @@ def main() -> None:
 
     ord_exact, ord_fast = OffRoadDistance(path="exact"), OffRoadDistance(path="fast")
     ord_exact.update(preds, drivable_wkb=wkb)
-    ord_fast.update(preds, drivable_wkb=wkb, drivable_dist=dist_field, field_geometry=geometry)
+    ord_fast.update(preds, drivable_wkb=wkb, drivable_dist=dist_field, field_geometry=geometry, refinement=refinement)
 
     report = {
         "benchmark": "offroad_distance exact vs fast",
@@ -137,6 +145,9 @@ def main() -> None:
         "points": n_points,
         "spread_m": args.spread,
         "region_vertices_mean": float(np.mean([shapely.get_num_coordinates(r) for r in base])),
+        "kink_cells_mean": float(np.mean([len(f.kink_cells) for f in base_fields])),
+        "kink_cell_fraction": float(np.mean([len(f.kink_cells) for f in base_fields]))
+        / ((geometry.height - 1) * (geometry.width - 1)),
         "field": geometry.to_dict(),
         "offroad_fraction": float((exact > 0).float().mean()),
         "beyond_3m_fraction": float((exact > 3).float().mean()),

@@ -78,11 +78,12 @@ class RasterGeometry:
     # ------------------------------------------------------------------ conversions
     def to_pixel(self, xy: ArrayLike) -> ArrayLike:
         """Actor-frame metres ``[..., 2]`` (x, y) -> float pixel ``[..., 2]`` (row, col)."""
+        return _stack(*self.to_row_col(xy[..., 0], xy[..., 1]), xy)
+
+    def to_row_col(self, x: ArrayLike, y: ArrayLike) -> tuple[ArrayLike, ArrayLike]:
+        """`to_pixel` on separate coordinate arrays: ``(x, y)`` metres -> ``(row, col)`` float pixels."""
         row_a, col_a = self.actor_pixel
-        x, y = xy[..., 0], xy[..., 1]
-        row = row_a - x / self.resolution
-        col = col_a - y / self.resolution
-        return _stack(row, col, xy)
+        return row_a - x / self.resolution, col_a - y / self.resolution
 
     def to_actor(self, rowcol: ArrayLike) -> ArrayLike:
         """Pixel ``[..., 2]`` (row, col) -> actor-frame metres ``[..., 2]`` (x, y)."""

@@ -23,6 +23,8 @@ def test_round_trip(as_tensor):
         xy = torch.as_tensor(xy)
     back = PAPER.to_actor(PAPER.to_pixel(xy))
     assert type(back) is type(xy)
+    row, col = PAPER.to_row_col(xy[:, 0], xy[:, 1])  # the component form of to_pixel
+    np.testing.assert_allclose(np.stack([np.asarray(row), np.asarray(col)], -1), np.asarray(PAPER.to_pixel(xy)))
     np.testing.assert_allclose(np.asarray(back), np.asarray(xy), atol=1e-9)
 
 

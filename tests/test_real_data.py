@@ -23,7 +23,7 @@ from scgan_zoo.data.schema import SampleConfig
 from scgan_zoo.data.shards import SPLITS
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.metrics import OffRoadDistance
-from scgan_zoo.metrics.functional import exact_offroad_distance, fast_offroad_distance
+from scgan_zoo.metrics.functional import BoundaryRefinement, exact_offroad_distance, fast_offroad_distance
 from scgan_zoo.models.rasterizer import TrajectoryRasterizer
 from scgan_zoo.sources.synthetic import generate_scene
 from tests.conftest import AV2_SAMPLE
@@ -34,9 +34,18 @@ LATERAL = 2.0  # metres of final lateral offset for a future to differ from its 
 
 
 def _concat(batches: list[dict]) -> dict:
+    """One batch from several; the padded kink-cell tables are padded to the longest (rows stay valid)."""
     out = {}
     for k, v in batches[0].items():
-        out[k] = torch.cat([b[k] for b in batches]) if isinstance(v, torch.Tensor) else [x for b in batches for x in b[k]]
+        if k in ("drivable_kink_segments", "drivable_segments"):
+            n = max(b[k].shape[1] for b in batches)
+            out[k] = torch.cat([torch.nn.functional.pad(b[k], (0, 0, 0, n - b[k].shape[1])) for b in batches])
+        elif k == "drivable_kink_index":
+            out[k] = torch.cat([b[k].int() for b in batches])
+        elif isinstance(v, torch.Tensor):
+            out[k] = torch.cat([b[k] for b in batches])
+        else:
+            out[k] = [x for b in batches for x in b[k]]
     return out
 
 
@@ -70,16 +79,19 @@ def _noisy(future: torch.Tensor, scale: float, seed: int, k: int = 4) -> torch.T
 
 
 # ----------------------------------------------------------------------------- metrics
+@pytest.mark.parametrize("refined", [True, False], ids=["stored-kink-cells", "runtime-kink-test"])
 @pytest.mark.parametrize("scale", [0.0, 1.0, 4.0])
-def test_fast_offroad_distance_matches_exact_inside_field(av2_batch: dict, scale: float) -> None:
+def test_fast_offroad_distance_matches_exact_inside_field(av2_batch: dict, scale: float, refined: bool) -> None:
     fut = av2_batch["future"]
     preds = _noisy(fut, scale, seed=1) if scale else fut[:, None]
     B, K, T, _ = preds.shape
     pts = preds.reshape(B, K * T, 2)
     field = _field(av2_batch)
     exact, nonempty = exact_offroad_distance(pts.double(), av2_batch["drivable"])
+    refinement = BoundaryRefinement.from_batch(av2_batch) if refined else None
+    assert refinement is not None or not refined  # the datamodule's batches carry the kink cells
     fast, nonempty_fast, fallback = fast_offroad_distance(
-        pts, av2_batch["drivable_dist"], field, av2_batch["drivable"], return_fallback=True
+        pts, av2_batch["drivable_dist"], field, av2_batch["drivable"], return_fallback=True, refinement=refinement
     )
     assert torch.equal(nonempty, nonempty_fast) and bool(nonempty.all())
     rc = field.to_pixel(pts)
@@ -87,7 +99,10 @@ def test_fast_offroad_distance_matches_exact_inside_field(av2_batch: dict, scale
     assert bool(inside.all())  # 4 s futures stay inside the 100 m x 100 m field
     err = (fast.double() - exact).abs()
     assert float(err.max()) <= 0.1  # measured: 0.025 m (ground truth), 0.04 m (noisy)
-    assert float(fallback.double().mean()) < 0.1  # the field answers almost every point itself
+    if refined:
+        assert not fallback.any()  # inside the field, no point needs shapely
+    else:
+        assert float(fallback.double().mean()) < 0.1  # the field answers almost every point itself
     if scale >= 4.0:
         assert bool((exact > 0.5).any())  # the check covers clearly off-road points too
     ord_fast, ord_exact = OffRoadDistance(), OffRoadDistance(path="exact")

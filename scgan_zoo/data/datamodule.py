@@ -43,6 +43,7 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
+from scgan_zoo.data.schema import SEGMENT_COLUMNS
 from scgan_zoo.data.shards import decode_sample, read_manifest
 
 log = logging.getLogger(__name__)
@@ -50,7 +51,7 @@ log = logging.getLogger(__name__)
 # ShardStream's __len__ is exact per rank: every worker is configured independently (see above).
 warnings.filterwarnings("ignore", message="Your `IterableDataset` has `__len__` defined")
 
-ARRAY_KEYS = ("history", "history_valid", "future", "future_valid", "neighbors", "neighbors_valid", "drivable_dist")
+ARRAY_KEYS = ("history", "history_valid", "future", "future_valid", "neighbors", "neighbors_valid")
 
 
 def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
@@ -60,8 +61,43 @@ def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
     }
     for k in ARRAY_KEYS:
         batch[k] = torch.from_numpy(np.stack([s[k] for s in samples]))
+    batch.update(collate_drivable(samples))
     batch["drivable"] = [s["drivable"] for s in samples]
     batch["meta"] = [s["meta"] for s in samples]
+    return batch
+
+
+def collate_drivable(samples: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
+    """The samples' distance fields (stacked), kink cell index maps and segments, padded (see `schema`)."""
+    B = len(samples)
+    batch = {"drivable_dist": torch.from_numpy(np.stack([s["drivable_dist"] for s in samples]))}
+    Hd, Wd = batch["drivable_dist"].shape[1:]
+    cells = [np.asarray(s["drivable_kink_cells"]) for s in samples]
+    cand = [np.asarray(s["drivable_kink_segments"]) for s in samples]
+    segs = [np.asarray(s["drivable_segments"]) for s in samples]
+    ncol = len(SEGMENT_COLUMNS)
+    for s, c, k, g in zip(samples, cells, cand, segs, strict=True):
+        bad_cell = len(c) and (c.min() < 0 or c.max() >= Hd * Wd)
+        if c.ndim != 1 or k.ndim != 2 or len(k) != len(c) or g.ndim != 2 or g.shape[1] != ncol or bad_cell:
+            raise ValueError(
+                f"sample {s.get('__url__', '?')}:{s.get('__key__', '?')}: drivable_kink_cells {c.shape}, "
+                f"drivable_kink_segments {k.shape} and drivable_segments {g.shape} must be [Nk] (cells in "
+                f"[0, {Hd * Wd})), [Nk, C] and [S, {ncol}]"
+            )
+    n = max(1, max(len(c) for c in cells))
+    width = max([k.shape[1] for k in cand if len(k)], default=1)
+    index_dtype = torch.int16 if n < torch.iinfo(torch.int16).max else torch.int32  # a smaller gather
+    index = torch.zeros((B, Hd * Wd), dtype=index_dtype)
+    out_cand = torch.zeros((B, n + 1, width), dtype=torch.int32)  # row 0: unused (index 0 = no kink cell)
+    out_segs = torch.zeros((B, max(1, max(len(g) for g in segs)), ncol), dtype=torch.float32)
+    for i, (c, k, g) in enumerate(zip(cells, cand, segs, strict=True)):
+        index[i, torch.from_numpy(c.astype(np.int64))] = torch.arange(1, len(c) + 1, dtype=index_dtype)
+        if len(k):
+            out_cand[i, 1 : len(k) + 1, : k.shape[1]] = torch.from_numpy(k.astype(np.int32))
+        out_segs[i, : len(g)] = torch.from_numpy(g.astype(np.float32))
+    batch["drivable_kink_index"] = index.view(B, Hd, Wd)
+    batch["drivable_kink_segments"] = out_cand
+    batch["drivable_segments"] = out_segs
     return batch
 
 

@@ -20,7 +20,8 @@ import numpy as np
 
 from scgan_zoo.data.schema import FUTURE_STEPS, FUTURE_STRIDE, HISTORY_STEPS, SampleConfig
 from scgan_zoo.geometry import world_to_actor, wrap_angle
-from scgan_zoo.render.drivable import DrivableRegionFinder, signed_distance_field, to_actor_frame
+from scgan_zoo.render.distance_field import drivable_field
+from scgan_zoo.render.drivable import DrivableRegionFinder, to_actor_frame
 from scgan_zoo.render.scene_raster import SceneRasterizer
 from scgan_zoo.scene import HEADING, Scene, V, X, Y
 
@@ -83,7 +84,7 @@ class SampleBuilder:
 
         region, status = self.region_finder.region(origin, heading, float(state[V]))
         region_actor = to_actor_frame(region, origin, heading)
-        dist = signed_distance_field(region_actor, cfg.drivable_field)
+        field = drivable_field(region_actor, cfg.drivable_field)
 
         meta = {
             "source": self.scene.source,
@@ -108,7 +109,7 @@ class SampleBuilder:
             "neighbors": neighbors,
             "neighbors_valid": neighbors_valid,
             "drivable": region_actor,
-            "drivable_dist": dist,
+            **field.sample_entries(),
             "meta": meta,
         }
 

@@ -4,28 +4,38 @@ A sample is one (target actor, current time t_c). Everything is in the target's 
 (see `scgan_zoo.geometry`). Time indexing (10 Hz tracks): history = steps t_c-4 .. t_c (oldest
 first, the last row is "now"); future = steps t_c+5, t_c+10, ..., t_c+40 (2 Hz, 0.5 s .. 4 s).
 
-=======================  =================  =========  =================================================
-key (in the tar)         shape              dtype      meaning
-=======================  =================  =========  =================================================
-``raster.png``           [H, W, 3]          uint8      RGB scene raster (`render.scene_raster`)
-``history.npy``          [5, 6]             float32    target states [x, y, v, a, heading, heading_rate]
-``history_valid.npy``    [5]                bool       observed flags of the history steps
-``future.npy``           [8, 2]             float32    ground-truth future positions (x, y)
-``future_valid.npy``     [8]                bool       observed flags of the future points
-``neighbors.npy``        [N, 5, 6]          float32    nearest other actors' histories, same frame/layout
-``neighbors_valid.npy``  [N, 5]             bool       their observed flags (all False = padding row)
-``drivable.wkb``         bytes              -          shapely WKB of the drivable region (actor frame)
-``drivable_dist.npy``    [Hd, Wd]           float16    signed distance (m) to the region, < 0 inside
-``meta.json``            dict               -          see `META_FIELDS`
-=======================  =================  =========  =================================================
+==============================  =========  =======  ==================================================
+key (in the tar)                shape      dtype    meaning
+==============================  =========  =======  ==================================================
+``raster.png``                  [H, W, 3]  uint8    RGB scene raster (`render.scene_raster`)
+``history.npy``                 [5, 6]     float32  target states [x, y, v, a, heading, heading_rate]
+``history_valid.npy``           [5]        bool     observed flags of the history steps
+``future.npy``                  [8, 2]     float32  ground-truth future positions (x, y)
+``future_valid.npy``            [8]        bool     observed flags of the future points
+``neighbors.npy``               [N, 5, 6]  float32  nearest other actors' histories, same frame/layout
+``neighbors_valid.npy``         [N, 5]     bool     their observed flags (all False = padding row)
+``drivable.wkb``                bytes      -        shapely WKB of the drivable region (actor frame)
+``drivable_dist.npy``           [Hd, Wd]   float16  signed distance (m) to the region, < 0 inside
+``drivable_kink_cells.npy``     [Nk]       int32    field cells where bilinear lookup is unreliable
+``drivable_kink_segments.npy``  [Nk, 4]    int16    segment nearest to each corner (rows below)
+``drivable_segments.npy``       [S, 9]     float32  boundary segments, see `SEGMENT_COLUMNS`
+``meta.json``                   dict       -        see `META_FIELDS`
+==============================  =========  =======  ==================================================
 
 Headings in ``history``/``neighbors`` are relative to the target's heading at t_c. ``N`` is
 ``SampleConfig.max_neighbors`` (nearest first, padded with zeros). The distance field's own
-`RasterGeometry` is stored in ``meta.json`` under ``drivable_dist_geometry``.
+`RasterGeometry` is stored in ``meta.json`` under ``drivable_dist_geometry``. The kink cells
+(flat index ``row * Wd + col`` of the cell's top-left centre, sorted) and the segments make the fast
+off-road lookup exact where interpolating the field is not (`render.distance_field`); the segment
+index dtype is int32 when a region has more than 32767 boundary segments.
 
 In a collated batch the keys lose their extension (``raster``, ``history``, ...): ``raster`` is
 float32 [B, 3, H, W] in [0, 1], arrays become tensors with a leading batch dimension,
 ``drivable_dist`` becomes float32, ``drivable`` is a list of WKB bytes and ``meta`` a list of dicts.
+The kink cells become an index map ``drivable_kink_index`` [B, Hd, Wd] (int16, int32 beyond 32766
+kink cells): at a kink cell's top-left centre its row in ``drivable_kink_segments`` int32
+[B, 1 + Nk, 4] (row 0 is unused), else 0; ``drivable_kink_segments`` and ``drivable_segments``
+float32 [B, S, 9] are zero-padded to the batch maximum (at least one row).
 """
 
 from __future__ import annotations
@@ -34,7 +44,7 @@ from dataclasses import dataclass, field
 
 from scgan_zoo.geometry import RasterGeometry
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: kink cells and boundary segments of the drivable field
 
 HISTORY_STEPS = 5  # now and 0.4 s back at 10 Hz
 FUTURE_STRIDE = 5  # 10 Hz track steps between future points (2 Hz)
@@ -51,6 +61,9 @@ KEYS = (
     "neighbors_valid.npy",
     "drivable.wkb",
     "drivable_dist.npy",
+    "drivable_kink_cells.npy",
+    "drivable_kink_segments.npy",
+    "drivable_segments.npy",
     "meta.json",
 )
 
@@ -68,6 +81,12 @@ META_FIELDS = (
     "drivable_dist_geometry",  # RasterGeometry.to_dict() of drivable_dist.npy
     "drivable_status",  # how the region was found (see render.drivable)
 )
+
+
+SEGMENT_COLUMNS = ("ax", "ay", "dx", "dy", "inv_len2", "nax", "nay", "nbx", "nby")
+"""Columns of ``drivable_segments.npy``: the oriented boundary segment from ``a`` to ``a + d`` (region
+on its left), ``1 / |d|^2``, and the vertex pseudo-normals at ``a`` and ``a + d`` (actor-frame metres;
+see `scgan_zoo.render.distance_field`)."""
 
 
 def default_drivable_field() -> RasterGeometry:

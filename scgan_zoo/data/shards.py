@@ -61,6 +61,8 @@ def encode_sample(sample: dict[str, Any], png_compression: int = 1) -> dict[str,
     for name in ("history", "history_valid", "future", "future_valid", "neighbors", "neighbors_valid"):
         out[f"{name}.npy"] = _npy(sample[name])
     out["drivable_dist.npy"] = _npy(sample["drivable_dist"].astype(np.float16))
+    for name in ("drivable_kink_cells", "drivable_kink_segments", "drivable_segments"):
+        out[f"{name}.npy"] = _npy(sample[name])
     out["drivable.wkb"] = shapely.to_wkb(sample["drivable"])
     out["meta.json"] = json.dumps(sample["meta"], sort_keys=True).encode()
     return out
@@ -297,5 +299,8 @@ def read_manifest(root: Path) -> dict[str, Any]:
     if not m.get("complete"):
         raise ValueError(f"{path}: dataset writing did not finish; rerun the same `data` command to resume")
     if m.get("schema_version") != SCHEMA_VERSION:
-        raise ValueError(f"{path}: schema_version {m.get('schema_version')} != supported {SCHEMA_VERSION}")
+        raise ValueError(
+            f"{path}: schema_version {m.get('schema_version')} != supported {SCHEMA_VERSION}; "
+            "rebuild the dataset with this version (`python -m scgan_zoo data ...`)"
+        )
     return m

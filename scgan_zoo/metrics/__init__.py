@@ -10,12 +10,13 @@ The math lives in `scgan_zoo.metrics.functional`.
 
 from scgan_zoo.metrics.collection import BatchMetric, paper_metrics
 from scgan_zoo.metrics.displacement import DisplacementError
-from scgan_zoo.metrics.functional import FieldLookup
+from scgan_zoo.metrics.functional import BoundaryRefinement, FieldLookup
 from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive, field_geometry_from_batch
 
 __all__ = [
     "BatchMetric",
     "DisplacementError",
+    "BoundaryRefinement",
     "FieldLookup",
     "OffRoadDistance",
     "OffRoadFalsePositive",

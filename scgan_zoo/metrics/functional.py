@@ -24,16 +24,19 @@ metrics). Two ways to get the distance from a point to the region (0 inside):
 
 * ``"exact"``: `shapely.distance` to the polygon (vectorised, CPU, float64). The reference.
 * ``"fast"``: bilinear interpolation of the region's signed distance field (metres, negative
-  inside, on a `RasterGeometry`) with torch on the points' device, clamped at 0. Bilinear
-  interpolation of a distance field is exact where the field is locally a unit-slope plane (near a
-  straight boundary) but can be off by up to ~half a cell on ridges and at polygon corners, so
-  points whose cell does not look like such a plane, lookups beyond the field's exact band (see
-  `FieldLookup`), points outside the field's pixel-centre grid and non-finite lookups are
-  recomputed exactly, point by point.
+  inside, on a `RasterGeometry`) with torch on the points' device, clamped at 0. Interpolating a
+  distance field is exact where it is locally a unit-slope plane (near a straight boundary) but
+  sags by up to ~0.4 of a cell on ridges and at polygon corners. In those *kink cells* (found when
+  the dataset is built, `scgan_zoo.render.distance_field`) the points get the exact distance to the
+  cell's candidate boundary segments instead (`BoundaryRefinement`, `segment_distance`), also in
+  torch on the device; without that data a run-time kink test sends them to the exact path. Points
+  outside the field's pixel-centre grid, lookups beyond ``FieldLookup.exact_beyond`` and non-finite
+  lookups are recomputed exactly (shapely), point by point.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -42,9 +45,10 @@ from typing import Any, Literal
 import numpy as np
 import shapely
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
-from scgan_zoo.data.schema import default_drivable_field
+from scgan_zoo.data.schema import SEGMENT_COLUMNS, default_drivable_field
 from scgan_zoo.geometry import RasterGeometry
 
 Point = Literal["avg", "final"]
@@ -59,15 +63,15 @@ class FieldLookup:
     """When the fast path trusts its distance-field lookup (else it computes the point exactly).
 
     Args:
-        kink_tol: metres. Bilinear interpolation reproduces a distance field exactly where it is a
-            unit-slope plane (near straight boundaries) but is off by up to ~half a cell on ridges
-            and at polygon corners. A cell whose four corner values deviate from such a plane by
-            more than ``kink_tol`` (twist / 4, or sqrt(1 - |gradient|^2) * resolution / 2) has its
-            points recomputed exactly, unless the lookup is <= -sqrt(2) * resolution (then the
-            field's 1-Lipschitz bound proves the point is inside). None disables the check.
+        kink_tol: metres, for batches without a `BoundaryRefinement` (with one, the kink cells were
+            chosen when the dataset was built). Bilinear interpolation reproduces a distance field
+            exactly where it is a unit-slope plane (near straight boundaries) but sags by up to ~0.4
+            of a cell on ridges and at polygon corners: points in cells whose four corner values
+            are not such a plane within ``kink_tol`` are recomputed exactly (the test of
+            `scgan_zoo.render.distance_field.kink_cells`, cell by cell). None disables the check.
         exact_beyond: metres; lookups above this are recomputed exactly, for fields that are only
             accurate near the boundary. None (the default) trusts the field everywhere: the
-            project's fields (`scgan_zoo.render.drivable.signed_distance_field`) are exact at the
+            project's fields (`scgan_zoo.render.distance_field.signed_distance_field`) are exact at the
             cell centres up to float16 rounding (<= 0.031 m at 64-128 m from the boundary).
     """
 
@@ -79,6 +83,17 @@ class FieldLookup:
             v = getattr(self, name)
             if v is not None and not v > 0:
                 raise ValueError(f"FieldLookup.{name} must be > 0 metres or None, got {v}")
+
+
+_DEFAULT_LOOKUP = FieldLookup()
+_BYTES = (bytes, bytearray, memoryview)
+_RING_OFFSETS = torch.tensor([-1, 0, 1])  # a stored boundary segment's row and its ring neighbours'
+
+
+@functools.lru_cache(maxsize=256)
+def _scalar(value: float) -> Tensor:
+    """A cached 0-dim CPU tensor (usable with tensors on any device; saves creating one per call)."""
+    return torch.tensor(value)
 
 
 # ---------------------------------------------------------------------------------- input checks
@@ -249,6 +264,87 @@ def exact_offroad_distance(points: Tensor, drivable_wkb: RegionInput) -> tuple[T
     return torch.from_numpy(dist.reshape(B, P)).to(device=points.device, dtype=points.dtype), nonempty
 
 
+@dataclass(frozen=True)
+class BoundaryRefinement:
+    """The kink cells of a batch's distance fields and their boundary segments.
+
+    Built by `scgan_zoo.render.distance_field.drivable_field`, stored per sample and collated by
+    the datamodule (see `scgan_zoo.data.schema`); `from_batch` reads them from a batch.
+
+    Args:
+        kink_index: int [B, Hd, Wd]: at the top-left centre ``(row, col)`` of each kink cell, its row
+            (>= 1) in ``kink_segments``; 0 elsewhere.
+        kink_segments: int [B, 1 + N, 4] rows of ``segments`` nearest to each kink cell's corners
+            (row 0 is not used); with the rows before and after them (their ring neighbours, see
+            `scgan_zoo.render.distance_field.DrivableField`) they are the cell's candidates.
+        segments: float [B, S, 9] with the columns `scgan_zoo.data.schema.SEGMENT_COLUMNS`: oriented
+            boundary segments from ``a`` to ``a + d`` (region on the left), ``1 / |d|^2`` and the vertex
+            pseudo-normals at both ends, actor-frame metres.
+    """
+
+    kink_index: Tensor
+    kink_segments: Tensor
+    segments: Tensor
+
+    KEYS = ("drivable_kink_index", "drivable_kink_segments", "drivable_segments")
+
+    @classmethod
+    def from_batch(cls, batch: Mapping[str, Any]) -> BoundaryRefinement | None:
+        """The refinement of a datamodule batch; None when the batch carries none."""
+        present = [k in batch for k in cls.KEYS]
+        if not any(present):
+            return None
+        if not all(present):
+            missing = [k for k, p in zip(cls.KEYS, present, strict=True) if not p]
+            raise KeyError(f"batch has only part of the boundary refinement: {missing} missing")
+        return cls(*(batch[k] for k in cls.KEYS))
+
+    def check(self, batch_size: int, height: int, width: int) -> None:
+        """Shape checks against the batch size and field size, naming the bad field."""
+        ki, ks, sg = self.kink_index, self.kink_segments, self.segments
+        if tuple(ki.shape) != (batch_size, height, width):
+            raise ValueError(f"drivable_kink_index must be [B, Hd, Wd] = {(batch_size, height, width)}, got {tuple(ki.shape)}")
+        if ks.ndim != 3 or ks.shape[0] != batch_size or ks.shape[1] < 2 or ks.shape[2] < 1:
+            raise ValueError(f"drivable_kink_segments must be [B, 1 + N, C], N, C >= 1, B = {batch_size}, got {tuple(ks.shape)}")
+        ncol = len(SEGMENT_COLUMNS)
+        if sg.ndim != 3 or sg.shape[0] != batch_size or sg.shape[1] < 1 or sg.shape[2] != ncol:
+            raise ValueError(f"drivable_segments must be [B, S >= 1, {ncol}] with B = {batch_size}, got {tuple(sg.shape)}")
+
+
+def segment_distance(q: Tensor, segments: Tensor) -> Tensor:
+    """Distance [M] from points ``q`` [M, 2] to the region outlined by their candidate segments, 0 inside.
+
+    ``segments`` [M, C, 9] as in `BoundaryRefinement`. The nearest candidate gives the distance, the
+    side of it inside/outside: ``v`` (from the nearest point ``p = a + t d`` to ``q``) against the
+    pseudo-normal at an end (t = 0 or 1); for an interior ``p``, ``v`` is along the edge normal, with
+    which both end pseudo-normals have a positive dot product, so ``v . lerp(na, nb, t)`` has the right
+    sign for every ``t``. Exact when the candidates hold a nearest boundary segment of each point.
+    (Few, fused ops on contiguous operands: at these sizes an op's overhead exceeds its arithmetic.)
+    """
+    ax, ay, dx, dy, inv_len2, nax, nay, nbx, nby = segments.permute(2, 0, 1).contiguous().unbind(0)  # [M, C]
+    vx, vy = q[:, 0:1] - ax, q[:, 1:2] - ay
+    t = torch.addcmul(vx * dx, vy, dy).mul_(inv_len2).clamp_(0.0, 1.0)
+    vx = torch.addcmul(vx, t, dx, value=-1)  # q minus its nearest point on each candidate
+    vy = torch.addcmul(vy, t, dy, value=-1)
+    side = torch.addcmul(torch.lerp(nax, nbx, t) * vx, torch.lerp(nay, nby, t), vy)  # > 0 outside
+    dist, k = torch.hypot(vx, vy).min(-1, keepdim=True)
+    return torch.where(side.gather(1, k) > 0, dist, 0.0)[:, 0]
+
+
+def _in_inference_mode(fn: Any) -> Any:
+    """Run ``fn`` under `torch.inference_mode` (no autograd or version-counter bookkeeping: per-op
+    overhead dominates the fast path) and clone its tensors out of it, so callers may modify them."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> tuple[Tensor, ...]:
+        with torch.inference_mode():
+            out = fn(*args, **kwargs)
+        return tuple(t.clone() for t in out)
+
+    return wrapper
+
+
+@_in_inference_mode
 def fast_offroad_distance(
     points: Tensor,
     drivable_dist: Tensor,
@@ -256,6 +352,7 @@ def fast_offroad_distance(
     drivable_wkb: RegionInput | None = None,
     lookup: FieldLookup | None = None,
     return_fallback: bool = False,
+    refinement: BoundaryRefinement | None = None,
 ) -> tuple[Tensor, Tensor] | tuple[Tensor, Tensor, Tensor]:
     """Distance [B, P] from points [B, P, 2] to each region by bilinear lookup in its signed field.
 
@@ -267,12 +364,16 @@ def fast_offroad_distance(
         drivable_wkb: the exact regions (`decode_regions` input), decoded only for the actors that
             have points needing the exact fallback; required only when there are such points.
         lookup: when the lookup is trusted (`FieldLookup`; None = its defaults).
-        return_fallback: also return the bool mask [B, P] of points computed exactly.
+        return_fallback: also return the bool mask [B, P] of points computed exactly with shapely.
+        refinement: the fields' kink cells and boundary segments (`BoundaryRefinement`). With it,
+            points in kink cells get the exact point-segment distance to their cell's candidate
+            segments (on the points' device) and ``lookup.kink_tol`` is not used; without it, the
+            runtime kink test of ``lookup`` sends those points to the exact fallback.
 
     Returns ``(dist [B, P], nonempty [B])`` (+ ``fallback``). A region is empty when its field is
     +inf, its WKB is ``b""``/None or a decoded fallback polygon is empty (no decoding just for
     that); entries of empty regions and non-finite points are NaN. Points are mapped with
-    `RasterGeometry.to_pixel` (integer = pixel centre); points outside the pixel-centre grid (row
+    `RasterGeometry.to_row_col` (integer = pixel centre); points outside the pixel-centre grid (row
     in [0, Hd - 1], col in [0, Wd - 1]), untrusted lookups (see `FieldLookup`) and non-finite
     lookups use the exact distance, point by point.
     """
@@ -288,46 +389,82 @@ def fast_offroad_distance(
         )
     if drivable_wkb is not None:
         _check_regions(drivable_wkb, B)
-    field = drivable_dist.to(device=points.device, dtype=torch.float32).reshape(B, H * W)
-    nonempty = ~torch.isinf(field[:, 0])  # a non-empty region has a finite distance everywhere
+    if refinement is not None:
+        refinement.check(B, H, W)
+    lookup = lookup if lookup is not None else _DEFAULT_LOOKUP
+    device = points.device
+    field = drivable_dist.to(device=device, dtype=torch.float32).reshape(B, H * W)
+    nonempty = field[:, 0] < math.inf  # a non-empty region has a finite distance everywhere
     if drivable_wkb is not None:  # b"" / None are empty without decoding anything
-        blank = [g is None or (isinstance(g, (bytes, bytearray, memoryview)) and not len(g)) for g in drivable_wkb]
-        nonempty &= ~torch.tensor(blank, dtype=torch.bool, device=points.device)
-    # Non-finite points (e.g. unobserved ground truth) come back NaN; keep their indices in range.
-    rc = torch.nan_to_num(geometry.to_pixel(points.detach().float()), nan=-1.0)  # [B, P, 2] (row, col)
-    row, col = rc[..., 0], rc[..., 1]
-    r0 = row.floor().clamp_(0, H - 2)
-    c0 = col.floor().clamp_(0, W - 2)
-    fr, fc = row - r0, col - c0  # in [0, 1] exactly when the point is inside the pixel-centre grid
-    in_field = (fr >= 0) & (fr <= 1) & (fc >= 0) & (fc <= 1)
-    idx = r0.long() * W + c0.long()
-    f00 = field.gather(1, idx)
-    f01 = field.gather(1, idx + 1)
-    f10 = field.gather(1, idx + W)
-    f11 = field.gather(1, idx + (W + 1))
-    top = torch.lerp(f00, f01, fc)
-    value = torch.lerp(top, torch.lerp(f10, f11, fc), fr)
+        if None in drivable_wkb or b"" in drivable_wkb:  # (a quick test first: this runs per batch)
+            blank = [i for i, g in enumerate(drivable_wkb) if g is None or (isinstance(g, _BYTES) and not len(g))]
+            nonempty[blank] = False
 
-    lookup = lookup if lookup is not None else FieldLookup()
-    trusted = in_field & torch.isfinite(value)
+    # Per-op overhead dominates at these sizes, so the lookup below is written in few, fused ops.
+    pts = points.float()  # (no autograd under inference_mode: no detach needed)
+    x, y = pts[..., 0], pts[..., 1]
+    # grid_sample coordinates (x = column, y = row) of the pixel-centre grid: -1 and 1 are the outer
+    # centres (align_corners); `RasterGeometry.to_row_col` composed with that normalisation.
+    row_a, col_a = geometry.to_row_col(0.0, 0.0)
+    sx, sy = 2 / (W - 1), 2 / (H - 1)
+    grid = pts.new_empty(B, P, 2)
+    gx, gy = grid[..., 0], grid[..., 1]
+    torch.add(_scalar(col_a * sx - 1), y, alpha=-sx / geometry.resolution, out=gx)
+    torch.add(_scalar(row_a * sy - 1), x, alpha=-sy / geometry.resolution, out=gy)
+    trusted = torch.maximum(gx.abs(), gy.abs()) <= 1  # inside the grid; False for NaN/inf points
+    grid = grid.nan_to_num_(nan=0.0)  # non-finite points are looked up somewhere, then set NaN below
+    value = F.grid_sample(
+        field.view(B, 1, H, W), grid[:, None], mode="bilinear", padding_mode="border", align_corners=True
+    ).view(B, P)
     if lookup.exact_beyond is not None:
         trusted &= value <= lookup.exact_beyond
-    if lookup.kink_tol is not None:
+    dist = value.clamp(min=0).to(points.dtype)
+    # The cell (top-left centre) of each point, from the finite grid coordinates.
+    r0 = torch.add(_scalar((H - 1) / 2), gy, alpha=(H - 1) / 2).floor_().clamp_(0, H - 2)
+    c0 = torch.add(_scalar((W - 1) / 2), gx, alpha=(W - 1) / 2).floor_().clamp_(0, W - 2)
+    idx = torch.add(c0, r0, alpha=W).long()  # flat index row * W + col
+
+    if refinement is not None:
+        # Kink cells: the exact distance to the cell's candidate segments instead of the lookup.
+        # Untrusted points (outside the grid, on a clamped edge cell; non-finite) are refined too but
+        # then replaced by the exact fallback: cheaper than masking them out here.
+        kink_row = refinement.kink_index.to(device).reshape(B, H * W).gather(1, idx)  # 0 = no kink cell
+        flat = kink_row.view(-1).nonzero().squeeze(1)  # [M] flat (actor, point) indices
+        if len(flat):
+            N, C = refinement.kink_segments.shape[1:]
+            S = refinement.segments.shape[1]
+            b = flat // P
+            cell_rows = torch.add(kink_row.take(flat), b, alpha=N)
+            nearest = refinement.kink_segments.to(device).reshape(B * N, C).index_select(0, cell_rows)
+            # rows of the flattened table: each stored one with the rows around it (its ring neighbours)
+            rows = (torch.add(nearest, b[:, None], alpha=S)[..., None] + _RING_OFFSETS.to(device)).view(-1)
+            C = 3 * C
+            segs = refinement.segments.to(device=device, dtype=torch.float32).reshape(B * S, -1).index_select(0, rows)
+            q = pts.reshape(B * P, 2).index_select(0, flat)
+            dist.view(-1).index_copy_(0, flat, segment_distance(q, segs.view(len(flat), C, -1)).to(points.dtype))
+    elif lookup.kink_tol is not None:
         res = geometry.resolution
+        f00 = field.gather(1, idx)
+        f01 = field.gather(1, idx + 1)
+        f10 = field.gather(1, idx + W)
+        f11 = field.gather(1, idx + (W + 1))
         d_r = (f10 - f00) + (f11 - f01)
         d_c = (f01 - f00) + (f11 - f10)
-        twist = (f00 - f01 - f10 + f11).abs() * 0.25
-        # A kink between two unit-slope sides leaves a gradient of norm cos(a): the slope lost to
-        # it, sin(a), times half a cell bounds how far the interpolation sags below the ridge.
+        twist = (f00 - f01 - f10 + f11).abs()
         grad2 = (d_r.square() + d_c.square()) / (2 * res) ** 2
-        flat = (1 - grad2).clamp_(min=0).sqrt_() * (res / 2)
-        planar = torch.maximum(twist, flat) <= lookup.kink_tol
-        trusted &= planar | (value <= -math.sqrt(2) * res)
+        # sqrt(1 - grad2) * res / 2 <= kink_tol, squared (as `kink_cells` writes it):
+        planar = (twist <= lookup.kink_tol) & (grad2 >= 1 - (2 * lookup.kink_tol / res) ** 2)
+        deep = torch.maximum(torch.maximum(f00, f01), torch.maximum(f10, f11)) < -math.sqrt(0.5) * res
+        trusted &= planar | deep
 
-    finite = torch.isfinite(points).all(-1)
-    dist = torch.where(nonempty[:, None] & finite, value.clamp(min=0), math.nan).to(points.dtype)
-    fallback = ~trusted & nonempty[:, None] & finite
-    if bool(fallback.any()):
+    if not bool(nonempty.all()):
+        dist.masked_fill_(~nonempty[:, None], math.nan)
+    fallback = ~trusted if not bool(trusted.all()) else None
+    if fallback is not None:
+        finite = torch.isfinite(x) & torch.isfinite(y)
+        dist.masked_fill_(~finite, math.nan)
+        fallback &= finite & nonempty[:, None]
+    if fallback is not None and int(torch.count_nonzero(fallback)):
         if drivable_wkb is None:
             raise ValueError(
                 f"fast_offroad_distance: {int(fallback.sum())} points lie outside the distance field or on "
@@ -338,12 +475,14 @@ def fast_offroad_distance(
         regions = decode_regions(drivable_wkb, B, which=needed.tolist())
         xy = points[fallback].detach().to("cpu", torch.float64).numpy()
         exact = shapely.distance(regions[b_idx], shapely.points(xy))
-        dist[fallback] = torch.from_numpy(exact).to(device=points.device, dtype=points.dtype)
+        dist[fallback] = torch.from_numpy(exact).to(device=device, dtype=points.dtype)
         empty = needed[shapely.is_empty(regions[needed])]  # the polygon has the last word
         if len(empty):
-            nonempty[torch.from_numpy(empty).to(points.device)] = False
+            nonempty[torch.from_numpy(empty).to(device)] = False
             dist[nonempty.logical_not()] = math.nan
-    return (dist, nonempty, fallback) if return_fallback else (dist, nonempty)
+    if not return_fallback:
+        return dist, nonempty
+    return dist, nonempty, (fallback if fallback is not None else torch.zeros_like(trusted))
 
 
 def offroad_distance(
@@ -353,11 +492,12 @@ def offroad_distance(
     field_geometry: RasterGeometry | Mapping[str, Any] | None = None,
     path: Path = "fast",
     lookup: FieldLookup | None = None,
+    refinement: BoundaryRefinement | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Distances [B, P] from points [B, P, 2] to each actor's drivable region, and the non-empty mask [B].
 
-    ``path="fast"`` needs ``drivable_dist`` (see `fast_offroad_distance`); ``"exact"`` ignores it.
-    Entries of empty regions are NaN.
+    ``path="fast"`` needs ``drivable_dist`` and uses ``refinement`` when given (see
+    `fast_offroad_distance`); ``"exact"`` ignores both. Entries of empty regions are NaN.
     """
     _check_choice("path", path, ("exact", "fast"))
     if points.ndim != 3 or points.shape[-1] != 2:
@@ -366,7 +506,7 @@ def offroad_distance(
         return exact_offroad_distance(points, drivable_wkb)
     if drivable_dist is None:
         raise ValueError('offroad_distance: path="fast" needs drivable_dist [B, Hd, Wd] (or use path="exact")')
-    return fast_offroad_distance(points, drivable_dist, field_geometry, drivable_wkb, lookup)
+    return fast_offroad_distance(points, drivable_dist, field_geometry, drivable_wkb, lookup, refinement=refinement)
 
 
 def _pred_and_target_distances(
@@ -377,13 +517,14 @@ def _pred_and_target_distances(
     field_geometry: RasterGeometry | Mapping[str, Any] | None,
     path: Path,
     lookup: FieldLookup | None,
+    refinement: BoundaryRefinement | None,
 ) -> tuple[Tensor, Tensor | None, Tensor]:
     """Off-road distances of the predictions [B, K, T] and of the ground truth [B, T] (one lookup)."""
     B, K, T, _ = preds.shape
     pts = preds.reshape(B, K * T, 2)
     if target is not None:
         pts = torch.cat([pts, target.to(preds)], dim=1)
-    dist, nonempty = offroad_distance(pts, drivable_wkb, drivable_dist, field_geometry, path, lookup)
+    dist, nonempty = offroad_distance(pts, drivable_wkb, drivable_dist, field_geometry, path, lookup, refinement)
     d_pred = dist[:, : K * T].reshape(B, K, T)
     d_gt = dist[:, K * T :] if target is not None else None
     return d_pred, d_gt, nonempty
@@ -399,6 +540,7 @@ def _offroad_distance_update(
     point: Point = "avg",
     path: Path = "fast",
     lookup: FieldLookup | None = None,
+    refinement: BoundaryRefinement | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Sum over actors of the per-actor mean off-road distance, and the number of actors counted.
 
@@ -408,7 +550,7 @@ def _offroad_distance_update(
     _check_choice("point", point, ("avg", "final"))
     mask = _point_mask(_check_trajectories(preds, None, valid), point)
     d_pred, _, nonempty = _pred_and_target_distances(
-        preds, None, drivable_wkb, drivable_dist, field_geometry, path, lookup
+        preds, None, drivable_wkb, drivable_dist, field_geometry, path, lookup, refinement
     )
     n = mask.sum(-1)
     counted = nonempty & (n > 0)
@@ -433,6 +575,7 @@ def _offroad_false_positive_update(
     path: Path = "fast",
     tolerance: float = 0.0,
     lookup: FieldLookup | None = None,
+    refinement: BoundaryRefinement | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Number of off-road predicted points among the pairs whose ground truth is on-road, and that number of pairs.
 
@@ -443,7 +586,7 @@ def _offroad_false_positive_update(
     _check_choice("point", point, ("avg", "final"))
     mask = _point_mask(_check_trajectories(preds, target, valid), point)
     d_pred, d_gt, nonempty = _pred_and_target_distances(
-        preds, target, drivable_wkb, drivable_dist, field_geometry, path, lookup
+        preds, target, drivable_wkb, drivable_dist, field_geometry, path, lookup, refinement
     )
     gt_on = mask & nonempty[:, None] & (d_gt <= tolerance)  # [B, T]; NaN compares False
     pairs = gt_on[:, None].expand_as(d_pred)

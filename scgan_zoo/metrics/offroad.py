@@ -4,9 +4,11 @@ Both take the predictions and, per actor, its drivable region: the exact polygon
 (``drivable_wkb``, B items; ``b""`` or an empty geometry = no region) and, for the default
 ``path="fast"``, the region's signed distance field ``drivable_dist`` [B, Hd, Wd] (metres,
 negative inside, +inf for an empty region) on ``field_geometry`` (a `RasterGeometry` or its dict,
-shared by the batch; None = `scgan_zoo.data.schema.default_drivable_field()`)::
+shared by the batch; None = `scgan_zoo.data.schema.default_drivable_field()`), with the fields'
+kink cells and boundary segments (``refinement``, a `BoundaryRefinement`; datamodule batches
+carry them) that make the lookup exact where interpolation is not::
 
-    metric.update(preds, target, valid, drivable_wkb=..., drivable_dist=..., field_geometry=...)
+    metric.update(preds, target, valid, drivable_wkb=..., drivable_dist=..., field_geometry=..., refinement=...)
     metric.update_from_batch(preds, batch)  # the same, read from a datamodule batch
 
 **Actors whose region is empty are excluded** from both metrics (they add nothing to the sums
@@ -26,6 +28,7 @@ from torchmetrics import Metric
 
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.metrics.functional import (
+    BoundaryRefinement,
     FieldLookup,
     Path,
     Point,
@@ -90,10 +93,11 @@ class _OffRoadMetric(Metric):
         if self.path == "fast":
             kwargs["drivable_dist"] = _batch_key(batch, "drivable_dist")
             kwargs["field_geometry"] = field_geometry_from_batch(batch)
+            kwargs["refinement"] = BoundaryRefinement.from_batch(batch)
         return (_batch_key(batch, "future"), batch.get("future_valid")), kwargs
 
     def update_from_batch(self, preds: Tensor, batch: Mapping[str, Any]) -> None:
-        """``update(preds, future, future_valid, drivable_wkb=drivable, drivable_dist=..., field_geometry=meta)``."""
+        """``update(preds, future, future_valid, drivable_wkb=drivable, drivable_dist=..., ...)`` from the batch."""
         args, kwargs = self.batch_inputs(batch)
         self.update(preds, *args, **kwargs)
 
@@ -133,11 +137,12 @@ class OffRoadDistance(_OffRoadMetric):
         drivable_wkb: RegionInput,
         drivable_dist: Tensor | None = None,
         field_geometry: RasterGeometry | Mapping[str, Any] | None = None,
+        refinement: BoundaryRefinement | None = None,
     ) -> None:
         if target is not None and (target.ndim != 3 or tuple(target.shape) != (preds.shape[0], *preds.shape[2:])):
             raise ValueError(f"target must be [B, T, 2] to match preds {tuple(preds.shape)}, got {tuple(target.shape)}")
         total, count = _offroad_distance_update(
-            preds, valid, drivable_wkb, drivable_dist, field_geometry, self.point, self.path, self.lookup
+            preds, valid, drivable_wkb, drivable_dist, field_geometry, self.point, self.path, self.lookup, refinement
         )
         self.total += total.to(self.total)
         self.count += count.to(self.count)
@@ -188,10 +193,11 @@ class OffRoadFalsePositive(_OffRoadMetric):
         drivable_wkb: RegionInput,
         drivable_dist: Tensor | None = None,
         field_geometry: RasterGeometry | Mapping[str, Any] | None = None,
+        refinement: BoundaryRefinement | None = None,
     ) -> None:
         off, pairs = _offroad_false_positive_update(
             preds, target, valid, drivable_wkb, drivable_dist, field_geometry,
-            self.point, self.path, self.tolerance, self.lookup,
+            self.point, self.path, self.tolerance, self.lookup, refinement,
         )
         self.off += off.to(self.off)
         self.pairs += pairs.to(self.pairs)

@@ -1,4 +1,4 @@
-"""Per-actor drivable region (after Niedoba et al., as used by SC-GAN) and its signed distance field.
+"""Per-actor drivable region (after Niedoba et al., as used by SC-GAN).
 
 Region rule
 -----------
@@ -36,14 +36,7 @@ For a target actor at world position ``xy`` with heading ``h`` and speed ``v``:
    ``"drivable_area"``. If that is empty too, or the map has nothing, the region is empty;
    status ``"empty"``.
 
-Distance field
---------------
-`signed_distance_field` samples the signed distance (metres, negative inside) to the region
-boundary at every cell centre of a `RasterGeometry` (default `schema.default_drivable_field`),
-exactly (up to float16 storage): the grid is cut into small blocks, each block keeps only the
-boundary segments that can be nearest to one of its cells (a bound from the block centre), and
-the point-to-segment distances are evaluated for those. The sign is an exact even-odd scanline
-test of the cell centres.
+The region's signed distance field lives in `scgan_zoo.render.distance_field`.
 """
 
 from __future__ import annotations
@@ -55,15 +48,14 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from scgan_zoo.data.schema import default_drivable_field
-from scgan_zoo.geometry import RasterGeometry, world_to_actor, wrap_angle
+from scgan_zoo.geometry import world_to_actor, wrap_angle
 from scgan_zoo.scene import Map
 
 STATUSES = ("lane_graph", "nearest_lane", "drivable_area", "empty")
 """Possible ``drivable_status`` values, in order of preference (see the module docstring)."""
 
 _EMPTY = shapely.Polygon()
-_CHUNK = 1024  # candidate pairs per chunk of the field's inner loop (cache-sized)
+_UNION_CACHE = 256  # lane-set unions kept per finder (per map)
 
 
 def _polygonal(geom: BaseGeometry) -> BaseGeometry:
@@ -128,6 +120,7 @@ class DrivableRegionFinder:
         lanes = [lane for lane in map.lanes.values() if lane.lane_type in lane_types]
         self.lane_ids: list[int] = [lane.id for lane in lanes]
         self._index = {lane_id: i for i, lane_id in enumerate(self.lane_ids)}
+        self._unions: dict[frozenset[int], BaseGeometry] = {}
         self._centerlines: list[np.ndarray] = []
         self._cum: list[np.ndarray] = []  # arc length at each centerline vertex
         self._successors: list[list[int]] = []
@@ -240,11 +233,23 @@ class DrivableRegionFinder:
         return {self.lane_ids[i]: d for i, d in d0_of.items()}, status
 
     # ------------------------------------------------------------------ the region
+    def _lane_union(self, lanes: frozenset[int]) -> BaseGeometry:
+        """Union of the lanes' polygons (world frame), cached: an actor's successive samples (and
+        actors following each other) often reach the same set of lanes."""
+        region = self._unions.get(lanes)
+        if region is None:
+            if len(self._unions) >= _UNION_CACHE:
+                self._unions.pop(next(iter(self._unions)))  # oldest first
+            region = self._unions[lanes] = _polygonal(
+                shapely.union_all(self.lane_polygons[[self._index[i] for i in sorted(lanes)]])
+            )
+        return region
+
     def region(self, xy_world: np.ndarray, heading_world: float, speed: float) -> tuple[BaseGeometry, str]:
         """The drivable region (shapely geometry, world frame) and its status (one of `STATUSES`)."""
         lanes, status = self.reachable_lanes(xy_world, heading_world, speed)
         if lanes:
-            region = _polygonal(shapely.union_all(self.lane_polygons[[self._index[i] for i in lanes]]))
+            region = self._lane_union(frozenset(lanes))
             if not region.is_empty:  # else only degenerate lane outlines: use the fallback
                 return region, status
         if len(self.area_polygons):
@@ -262,163 +267,3 @@ def to_actor_frame(geom: BaseGeometry, origin_world: np.ndarray, heading_world: 
     """A world-frame geometry in the actor frame of an actor at ``origin_world`` [2] with ``heading_world``."""
     origin = np.asarray(origin_world, dtype=np.float64).reshape(2)
     return shapely.transform(geom, lambda pts: world_to_actor(pts, origin, heading_world))
-
-
-# ---------------------------------------------------------------------- signed distance field
-def _boundary_segments(region: BaseGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """Boundary segments of a polygonal geometry (all rings, holes too): starts ``A [S, 2]``, ends ``B [S, 2]``."""
-    rings = []
-    for p in shapely.get_parts(region):
-        if p.geom_type == "Polygon" and not p.is_empty:
-            rings.append(shapely.get_coordinates(p.exterior))
-            rings.extend(shapely.get_coordinates(r) for r in p.interiors)
-    rings = [r for r in rings if len(r) >= 2]
-    if not rings:
-        return np.zeros((0, 2)), np.zeros((0, 2))
-    return np.concatenate([r[:-1] for r in rings]), np.concatenate([r[1:] for r in rings])
-
-
-def _point_segment_dist2(px, py, ax, ay, abx, aby, inv_len2) -> np.ndarray:
-    """Squared distance of points ``(px, py)`` to segments (start ``a``, direction ``ab``, ``1/|ab|^2``).
-
-    Broadcasts; components are separate arrays so that every operation runs over long contiguous
-    rows, and works in place to keep memory traffic low (this is the field's inner loop).
-    """
-    apx = px - ax
-    apy = py - ay
-    t = apx * abx
-    t += apy * aby
-    t *= inv_len2
-    np.clip(t, 0.0, 1.0, out=t)
-    apx -= t * abx
-    apy -= t * aby
-    apx *= apx
-    apy *= apy
-    apx += apy
-    return apx
-
-
-def _inside_cells(a: np.ndarray, b: np.ndarray, H: int, W: int) -> np.ndarray:
-    """Even-odd point-in-polygon test of every cell centre of an ``H x W`` grid, ``bool [H, W]``.
-
-    ``a``/``b``: segment ends ``[S, 2]`` in (row, col) cell units of all rings (holes included).
-    A scanline crossing count: each segment crossing row ``k`` (half-open in rows) toggles the
-    parity of the cells to the right of the crossing.
-    """
-    r0, c0, r1, c1 = a[:, 0], a[:, 1], b[:, 0], b[:, 1]
-    lo = np.clip(np.ceil(np.minimum(r0, r1)), 0, H).astype(np.int64)
-    hi = np.clip(np.ceil(np.maximum(r0, r1)), 0, H).astype(np.int64)  # rows lo <= k < hi
-    n = np.maximum(hi - lo, 0)
-    seg = np.repeat(np.arange(len(a)), n)
-    k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + lo[seg]
-    x = c0[seg] + (k - r0[seg]) * (c1[seg] - c0[seg]) / (r1[seg] - r0[seg])
-    j = np.clip(np.ceil(x), 0, W).astype(np.int64)
-    toggles = np.bincount(k * (W + 1) + j, minlength=H * (W + 1)).reshape(H, W + 1)[:, :W]
-    return (np.cumsum(toggles, axis=1) & 1).astype(bool)
-
-
-def _slack(size: int) -> float:
-    """Twice the half diagonal (cells) of a ``size x size`` block of cell centres, plus rounding slack."""
-    return 2.0 * (size - 1) / 2 * math.sqrt(2.0) + 1e-3
-
-
-def signed_distance_field(
-    region: BaseGeometry | None, field: RasterGeometry | None = None, tile: int = 4
-) -> np.ndarray:
-    """Signed distance (m) from each cell centre of ``field`` to the boundary of ``region``.
-
-    Exact (float32 arithmetic, then float16 storage): a segment can be the nearest one of some
-    cell of a block only if its distance to the block centre is within ``2 h`` of the nearest
-    segment's (``h`` = the block's half diagonal). Blocks of ``4 tile`` cells keep the candidates
-    among all segments, their ``tile x tile`` sub-blocks among those, and each cell evaluates the
-    exact point-segment distance to its sub-block's candidates only. The sign is an exact
-    even-odd scanline test of the cell centres.
-
-    Args:
-        region: polygonal shapely geometry in the actor frame (metres), e.g. from `to_actor_frame`.
-        field: the grid (default `schema.default_drivable_field`); cell ``(row, col)`` is at
-            ``field.to_actor((row, col))``.
-        tile: sub-block size in cells (a speed knob only).
-
-    Returns:
-        ``float16 [field.height, field.width]``: negative inside the region, positive outside,
-        ``+inf`` everywhere when the region is empty.
-    """
-    field = field if field is not None else default_drivable_field()
-    if tile < 1:
-        raise ValueError(f"signed_distance_field: tile must be >= 1 cell, got {tile}")
-    H, W = field.height, field.width
-    if region is None or region.is_empty:
-        return np.full((H, W), np.inf, dtype=np.float16)
-    if region.geom_type not in ("Polygon", "MultiPolygon", "GeometryCollection"):
-        raise ValueError(f"signed_distance_field: region must be polygonal, got {region.geom_type}")
-    A, B = _boundary_segments(region)
-    if len(A) == 0:
-        return np.full((H, W), np.inf, dtype=np.float16)
-
-    # Everything in cell units: (row, col) of field pixels, float32, one array per component.
-    a = field.to_pixel(A).astype(np.float32)
-    ab = field.to_pixel(B).astype(np.float32) - a
-    ax, ay, abx, aby = (np.ascontiguousarray(v) for v in (a[:, 0], a[:, 1], ab[:, 0], ab[:, 1]))
-    len2 = abx * abx + aby * aby
-    inv = np.where(len2 > 0, 1.0 / np.maximum(len2, 1e-12), 0.0).astype(np.float32)
-
-    # Two levels of blocks: outer blocks of (4 tile)^2 cells against all segments, then their
-    # 16 tiles against the outer block's candidates, then the cells against the tile's candidates.
-    outer = 4 * tile
-    nr, nc = -(-H // outer), -(-W // outer)
-    blk_r, blk_c = np.divmod(np.arange(nr * nc), nc)
-    cr = (blk_r * outer + (outer - 1) / 2).astype(np.float32)[:, None]
-    cc = (blk_c * outer + (outer - 1) / 2).astype(np.float32)[:, None]
-    d_blk = np.sqrt(_point_segment_dist2(cr, cc, ax, ay, abx, aby, inv))  # [blocks, S]
-    blk, seg = np.nonzero(d_blk <= d_blk.min(axis=1, keepdims=True) + _slack(outer))  # grouped by block
-    blk_start = np.flatnonzero(np.concatenate([[True], blk[1:] != blk[:-1]]))  # every block has one
-    # Sub-tiles: [16, block pairs] distances from each sub-tile centre to its block's candidates.
-    sub_r, sub_c = (g.reshape(-1, 1) * tile for g in np.divmod(np.arange(16), 4))
-    half = (tile - 1) / 2
-    o_r = (blk_r[blk] * outer).astype(np.float32)
-    o_c = (blk_c[blk] * outer).astype(np.float32)
-    d_tile = np.sqrt(
-        _point_segment_dist2(
-            o_r + (sub_r + half).astype(np.float32),
-            o_c + (sub_c + half).astype(np.float32),
-            ax[seg],
-            ay[seg],
-            abx[seg],
-            aby[seg],
-            inv[seg],
-        )
-    )
-    d_min = np.minimum.reduceat(np.ascontiguousarray(d_tile.T), blk_start, axis=0)  # [blocks, 16]
-    keep = d_tile <= d_min[blk].T + _slack(tile)
-    # Kept (sub-tile, pair) in (sub-tile, block, segment) order: grouped by tile key = sub * blocks + block.
-    sub, pair = np.nonzero(keep)
-    key = sub * (nr * nc) + blk[pair]
-    seg = seg[pair]
-    tr = o_r[pair] + sub_r[sub, 0]  # tile origin (row, col)
-    tc = o_c[pair] + sub_c[sub, 0]
-    # Cells: [tile * tile, pairs] squared distances (long rows), min over each tile's candidates,
-    # in chunks of whole tiles that stay in cache. (reduceat is much faster over the rows of a
-    # [pairs, cells] array than along [cells, pairs] rows, hence the transpose.)
-    u, v = (g.reshape(-1, 1).astype(np.float32) for g in np.divmod(np.arange(tile * tile), tile))
-    fr, fc = tr, tc
-    group = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))  # one per tile, in order
-    stride = max(1, _CHUNK * len(group) // len(seg))  # tiles per chunk
-    cuts = np.append(np.arange(0, len(group), stride), len(group))
-    starts_pair = np.append(group, len(seg))
-    d2_cells = np.empty((len(group), tile * tile), dtype=np.float32)
-    for g0, g1 in zip(cuts[:-1], cuts[1:], strict=True):
-        p0, p1 = starts_pair[g0], starts_pair[g1]
-        sq = seg[p0:p1]
-        d2 = _point_segment_dist2(fr[p0:p1] + u, fc[p0:p1] + v, ax[sq], ay[sq], abx[sq], aby[sq], inv[sq])
-        d2_cells[g0:g1] = np.minimum.reduceat(np.ascontiguousarray(d2.T), group[g0:g1] - p0, axis=0)
-    # [sub_r, sub_c, block_r, block_c, u, v] -> grid rows (block_r, sub_r, u), cols (block_c, sub_c, v).
-    dist = np.sqrt(
-        d2_cells.reshape(4, 4, nr, nc, tile, tile)
-        .transpose(2, 0, 4, 3, 1, 5)
-        .reshape(nr * outer, nc * outer)[:H, :W]
-    )
-    dist_m = dist * np.float32(field.resolution)
-
-    inside = _inside_cells(field.to_pixel(A), field.to_pixel(B), H, W)
-    return np.where(inside, -dist_m, dist_m).astype(np.float16)

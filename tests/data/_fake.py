@@ -10,6 +10,7 @@ import shapely
 from scgan_zoo.data.schema import SCHEMA_VERSION
 from scgan_zoo.data.shards import atomic_write_json, encode_sample, write_shard
 from scgan_zoo.geometry import RasterGeometry
+from scgan_zoo.render.distance_field import drivable_field
 
 RASTER = RasterGeometry(16, 16, 2.0, (4, 8))
 FIELD = RasterGeometry(12, 8, 4.0, (4, 4))
@@ -26,7 +27,7 @@ def fake_sample(scene: str, actor: int, t: int) -> dict:
         "neighbors": rng.normal(size=(2, 5, 6)).astype(np.float32),
         "neighbors_valid": np.ones((2, 5), bool),
         "drivable": shapely.box(-5, -5, 30, 5),
-        "drivable_dist": rng.normal(size=(FIELD.height, FIELD.width)).astype(np.float16),
+        **drivable_field(shapely.box(-5, -5, 30, 5), FIELD).sample_entries(),
         "meta": {"scene_id": scene, "actor_id": str(actor), "timestep": t, "source": "fake",
                  "raster_geometry": RASTER.to_dict(), "drivable_dist_geometry": FIELD.to_dict()},
     }

@@ -4,8 +4,8 @@ import pytest
 import torch
 
 from scgan_zoo.data import TrajectoryDataModule
-from scgan_zoo.data.datamodule import ShardStream, to_float_batch
-from tests.data._fake import FIELD, RASTER, write_fake_dataset
+from scgan_zoo.data.datamodule import ShardStream, collate_drivable, to_float_batch
+from tests.data._fake import FIELD, RASTER, fake_sample, write_fake_dataset
 
 
 def keys_of(batches):
@@ -126,6 +126,9 @@ def test_missing_and_incomplete_dataset_errors(tmp_path):
     (tmp_path / "manifest.json").write_text('{"complete": false}')
     with pytest.raises(ValueError, match="did not finish"):
         TrajectoryDataModule(root=str(tmp_path)).train_dataloader()
+    (tmp_path / "manifest.json").write_text('{"complete": true, "schema_version": 1}')
+    with pytest.raises(ValueError, match="schema_version 1 != supported 2; rebuild"):
+        TrajectoryDataModule(root=str(tmp_path)).train_dataloader()
 
 
 def test_explicit_urls_with_brace_and_pipe(dataset):
@@ -177,3 +180,31 @@ def test_prepare_data_resumes_an_interrupted_synthetic_generation(tmp_path, monk
     (tmp_path / "manifest.json").write_text("{not json")
     with pytest.raises(ValueError, match="corrupt manifest"):
         TrajectoryDataModule(root=str(tmp_path), synthetic={"scenes": 3}).prepare_data()
+
+
+def test_batch_carries_the_kink_cells_as_an_index_map(dataset):
+    dm = TrajectoryDataModule(root=str(dataset), batch_size=4, num_workers=0)
+    batch = next(iter(dm.val_dataloader()))
+    kinds = {k: batch[k] for k in ("drivable_kink_index", "drivable_kink_segments", "drivable_segments")}
+    assert kinds["drivable_kink_index"].shape == (4, FIELD.height, FIELD.width)
+    assert kinds["drivable_kink_segments"].shape[0] == 4 and kinds["drivable_kink_segments"].shape[2] == 4
+    assert kinds["drivable_segments"].shape[0] == 4 and kinds["drivable_segments"].shape[2] == 9
+
+
+def test_collate_drivable_pads_and_maps_kink_cells():
+    a, b = fake_sample("s", 0, 10), fake_sample("s", 1, 10)
+    b = {**b, "drivable_kink_cells": b["drivable_kink_cells"][:1], "drivable_kink_segments": b["drivable_kink_segments"][:1],
+         "drivable_segments": b["drivable_segments"][:3]}
+    out = collate_drivable([a, b])
+    n_a = len(a["drivable_kink_cells"])
+    assert n_a > 1 and out["drivable_kink_segments"].shape == (2, 1 + n_a, 4)
+    index = out["drivable_kink_index"].view(2, -1)
+    # each kink cell's flat index holds its 1-based row; every other cell 0
+    rows = index[0, torch.from_numpy(a["drivable_kink_cells"].astype("int64"))]
+    assert rows.tolist() == list(range(1, n_a + 1)) and int((index[0] > 0).sum()) == n_a
+    assert int((index[1] > 0).sum()) == 1
+    torch.testing.assert_close(out["drivable_kink_segments"][0, 1:], torch.from_numpy(a["drivable_kink_segments"].astype("int32")))
+    assert not out["drivable_kink_segments"][1, 2:].any() and not out["drivable_segments"][1, 3:].any()
+    bad = {**b, "drivable_kink_cells": b["drivable_kink_cells"] + FIELD.height * FIELD.width}
+    with pytest.raises(ValueError, match="drivable_kink_cells"):
+        collate_drivable([a, bad])

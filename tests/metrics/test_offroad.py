@@ -8,8 +8,15 @@ import pytest
 import shapely
 import torch
 
+from scgan_zoo.data.datamodule import collate_drivable
 from scgan_zoo.metrics import FieldLookup, OffRoadDistance, OffRoadFalsePositive, field_geometry_from_batch
-from scgan_zoo.metrics.functional import exact_offroad_distance, fast_offroad_distance
+from scgan_zoo.metrics.functional import (
+    BoundaryRefinement,
+    exact_offroad_distance,
+    fast_offroad_distance,
+    segment_distance,
+)
+from scgan_zoo.render.distance_field import boundary_segments, drivable_field, signed_distance_field
 from tests.metrics.helpers import FIELD, lane_regions, naive_signed_field
 
 ROAD = shapely.box(0.0, -2.0, 10.0, 2.0)
@@ -195,11 +202,8 @@ def test_fast_path_trusts_blank_wkb_over_a_finite_field(road_field):
 @pytest.mark.parametrize("name", sorted(lane_regions()))
 def test_fast_agrees_with_exact_on_the_project_field(name):
     # Integration with the converter's field builder (independent of the naive reference above).
-    drivable = pytest.importorskip("scgan_zoo.render.drivable")
-    if not hasattr(drivable, "signed_distance_field"):
-        pytest.skip("scgan_zoo.render.drivable.signed_distance_field not available")
     region = lane_regions()[name]
-    field = torch.from_numpy(drivable.signed_distance_field(region, FIELD).astype("float32"))[None]
+    field = torch.from_numpy(signed_distance_field(region, FIELD).astype("float32"))[None]
     g = torch.Generator().manual_seed(4)
     pts = torch.rand(1, 2000, 2, generator=g) * torch.tensor([39.5, 29.5]) + torch.tensor([-10.0, -15.0])
     exact, _ = exact_offroad_distance(pts, [region])
@@ -214,3 +218,109 @@ def test_field_lookup_validation():
         FieldLookup(exact_beyond=-1.0)
     with pytest.raises(TypeError, match="FieldLookup"):
         OffRoadDistance(lookup=0.05)
+
+
+# ----------------------------------------------------------------------------- stored kink cells
+# Points inside FIELD's pixel-centre grid: x in [-10, 29.5], y in [-14.5, 15].
+def _refined_inputs(regions, geometry=FIELD):
+    """Fields and their `BoundaryRefinement` as a datamodule batch carries them."""
+    fields = collate_drivable([drivable_field(r, geometry).sample_entries() for r in regions])
+    refinement = BoundaryRefinement.from_batch(fields)
+    return fields["drivable_dist"].float(), refinement
+
+
+def _all_segments_distance(region, pts):
+    """`segment_distance` with every boundary segment as a candidate (so it must be exact)."""
+    segs, _ = boundary_segments(region)
+    cand = torch.from_numpy(segs)[None].expand(len(pts), -1, -1)
+    return segment_distance(pts, cand)
+
+
+@pytest.mark.parametrize("name", sorted(lane_regions()))
+def test_segment_distance_with_all_candidates_is_exact(name):
+    region = lane_regions()[name]
+    g = torch.Generator().manual_seed(5)
+    pts = torch.rand(3000, 2, generator=g) * torch.tensor([40.0, 32.0]) + torch.tensor([-11.0, -16.0])
+    exact = shapely.distance(region, shapely.points(pts.double().numpy()))
+    got = _all_segments_distance(region, pts)
+    torch.testing.assert_close(got.double(), torch.from_numpy(exact), rtol=0, atol=1e-4)
+
+
+def test_segment_distance_signs_at_sharp_vertices():
+    # A thin spike (sharp convex vertex) and a narrow notch (sharp reflex vertex), a hole: points
+    # whose nearest boundary point is such a vertex, on both sides, get the side right.
+    spike = shapely.Polygon([(0, 0), (10, 0), (10, 2), (4, 2), (20, 2.6), (4, 3), (0, 3)])
+    notch = shapely.Polygon([(0, 0), (10, 0), (10, 4), (9.8, 1.0), (9.6, 4), (0, 4)])
+    holed = shapely.Polygon([(0, 0), (10, 0), (10, 10), (0, 10)], [[(4, 4), (6, 4), (5, 6)]])
+    g = torch.Generator().manual_seed(6)
+    for region, centre in ((spike, (20, 2.6)), (notch, (9.8, 1.0)), (holed, (5, 5))):
+        pts = torch.tensor(centre) + torch.randn(4000, 2, generator=g) * 0.8
+        exact = shapely.distance(region, shapely.points(pts.double().numpy()))
+        torch.testing.assert_close(_all_segments_distance(region, pts).double(), torch.from_numpy(exact), rtol=0, atol=1e-4)
+
+
+@pytest.mark.parametrize("name", sorted(lane_regions()))
+def test_refined_fast_path_matches_exact(name):
+    region = lane_regions()[name]
+    field, refinement = _refined_inputs([region])
+    g = torch.Generator().manual_seed(7)
+    pts = torch.rand(1, 6000, 2, generator=g) * torch.tensor([39.5, 29.5]) + torch.tensor([-10.0, -14.5])
+    exact, _ = exact_offroad_distance(pts, [region])
+    fast, nonempty, fallback = fast_offroad_distance(
+        pts, field, FIELD, [region], return_fallback=True, refinement=refinement
+    )
+    assert nonempty.tolist() == [True] and not fallback.any()  # no shapely inside the field
+    err = (fast - exact).abs()
+    assert err.max().item() <= 0.06  # the bilinear cells; kink cells are exact:
+    rc = FIELD.to_pixel(pts[0]).floor().long()
+    cell = rc[:, 0].clamp(0, FIELD.height - 2) * FIELD.width + rc[:, 1].clamp(0, FIELD.width - 2)
+    kink = torch.isin(cell, torch.from_numpy(drivable_field(region, FIELD).kink_cells.astype("int64")))
+    assert kink.any() and err[0, kink].max().item() <= 1e-3
+
+
+def test_refined_fast_path_batch_with_empty_regions_outside_points_and_nan(road_field):
+    regions = [lane_regions()["cross"], shapely.Polygon(), lane_regions()["gap"]]
+    field, refinement = _refined_inputs(regions)
+    g = torch.Generator().manual_seed(8)
+    pts = torch.rand(3, 500, 2, generator=g) * torch.tensor([39.5, 29.5]) + torch.tensor([-10.0, -14.5])
+    pts[0, :5] = torch.tensor([60.0, 0.0])  # outside the field
+    pts[2, :3] = math.nan  # unobserved
+    wkb = [shapely.to_wkb(r) for r in regions]
+    fast, nonempty, fallback = fast_offroad_distance(pts, field, FIELD, wkb, return_fallback=True, refinement=refinement)
+    exact, _ = exact_offroad_distance(pts, wkb)
+    assert nonempty.tolist() == [True, False, True]
+    assert fallback[0, :5].all() and int(fallback.sum()) == 5
+    assert fast[1].isnan().all() and fast[2, :3].isnan().all()
+    ok = nonempty[:, None] & ~pts.isnan().any(-1)
+    assert (fast[ok] - exact[ok]).abs().max().item() <= 0.06
+    with pytest.raises(ValueError, match="drivable_wkb"):
+        fast_offroad_distance(pts, field, FIELD, None, refinement=refinement)
+
+
+def test_refinement_from_batch_and_shape_errors():
+    field, refinement = _refined_inputs([lane_regions()["road"]])
+    assert BoundaryRefinement.from_batch({"future": torch.zeros(1, 8, 2)}) is None
+    with pytest.raises(KeyError, match="drivable_segments"):
+        BoundaryRefinement.from_batch({"drivable_kink_index": 0, "drivable_kink_segments": 0})
+    pts = torch.zeros(1, 3, 2)
+    bad = BoundaryRefinement(refinement.kink_index[:, :-1], refinement.kink_segments, refinement.segments)
+    with pytest.raises(ValueError, match="drivable_kink_index"):
+        fast_offroad_distance(pts, field, FIELD, None, refinement=bad)
+    bad = BoundaryRefinement(refinement.kink_index, refinement.kink_segments, refinement.segments[..., :8])
+    with pytest.raises(ValueError, match="drivable_segments"):
+        fast_offroad_distance(pts, field, FIELD, None, refinement=bad)
+
+
+def test_metrics_use_the_batch_refinement():
+    regions = [lane_regions()[n] for n in ("cross", "gap", "curve")]
+    fields = collate_drivable([drivable_field(r, FIELD).sample_entries() for r in regions])
+    g = torch.Generator().manual_seed(9)
+    preds = torch.rand(3, 6, 8, 2, generator=g) * torch.tensor([39.5, 29.5]) + torch.tensor([-10.0, -14.5])
+    batch = {**fields, "drivable": [shapely.to_wkb(r) for r in regions], "future": preds[:, 0],
+             "meta": [{"drivable_dist_geometry": FIELD.to_dict()}] * 3}
+    fast, exact = OffRoadDistance(), OffRoadDistance(path="exact")
+    args, kwargs = fast.batch_inputs(batch)
+    assert isinstance(kwargs["refinement"], BoundaryRefinement)
+    for m in (fast, exact):
+        m.update_from_batch(preds, batch)
+    assert abs(float(fast.compute()) - float(exact.compute())) <= 0.01

@@ -1,4 +1,4 @@
-"""Drivable region (lane-graph walk, fallbacks) and its signed distance field, on hand-made maps."""
+"""Drivable region (lane-graph walk, fallbacks) on hand-made maps."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import pytest
 import shapely
 
 from scgan_zoo.geometry import RasterGeometry
-from scgan_zoo.render.drivable import DrivableRegionFinder, signed_distance_field, to_actor_frame
+from scgan_zoo.render.distance_field import signed_distance_field
+from scgan_zoo.render.drivable import DrivableRegionFinder, to_actor_frame
 from scgan_zoo.scene import LaneSegment, Map
 
 W = 3.5  # lane width
@@ -121,52 +122,6 @@ def test_region_in_actor_frame():
     local = to_actor_frame(region, np.array([100.0, 60.0]), math.pi / 2)
     assert local.contains(shapely.Point(20.0, 0.0))  # 20 m ahead
     assert local.bounds == pytest.approx((-10.0, -2.0, 30.0, 2.0))
-
-
-def naive_sdf(region, field: RasterGeometry) -> np.ndarray:
-    rc = np.stack(np.meshgrid(np.arange(field.height), np.arange(field.width), indexing="ij"), -1).reshape(
-        -1, 2
-    )
-    xy = field.to_actor(rc.astype(np.float64))
-    pts = [shapely.Point(p) for p in xy]
-    d = np.array([region.boundary.distance(p) for p in pts])
-    inside = np.array([region.contains(p) for p in pts])
-    return np.where(inside, -d, d).reshape(field.height, field.width)
-
-
-@pytest.mark.parametrize(("offset", "tile"), [(0.0, 4), (12.0, 4), (12.0, 3), (0.0, 1)])
-def test_signed_distance_field_matches_naive(offset, tile):
-    # A curved region with a hole; with offset 12 part of it lies off the field.
-    arc = shapely.LineString(
-        [(10 * math.cos(a), 10 * math.sin(a) - offset) for a in np.linspace(-1.2, 1.7, 30)]
-    )
-    region = shapely.union_all(
-        [
-            arc.buffer(2.0),
-            shapely.box(-4, -3 - offset, 2, 3 - offset).difference(
-                shapely.box(-2, -1 - offset, 0, 1 - offset)
-            ),
-        ]
-    )
-    field = RasterGeometry(height=48, width=40, resolution=0.5, origin=(16, 20))
-    sdf = signed_distance_field(region, field, tile=tile)
-    ref = naive_sdf(region, field)
-    assert sdf.dtype == np.float16 and sdf.shape == (48, 40)
-    assert (ref < 0).any() and (ref > 0).any()
-    flipped = (sdf < 0) != (ref < 0)
-    assert not flipped.any() or np.abs(ref[flipped]).max() < 1e-3
-    # Exact up to float16 rounding (relative 2**-11).
-    np.testing.assert_allclose(sdf.astype(np.float64), ref, rtol=2**-10, atol=1e-4)
-
-
-def test_signed_distance_field_straight_road_analytic():
-    region = shapely.box(-50, -W / 2, 50, W / 2)  # a straight lane through the actor, along x
-    field = RasterGeometry(height=20, width=16, resolution=0.5, origin=(10, 8))
-    sdf = signed_distance_field(region, field).astype(np.float64)
-    y = field.to_actor(np.stack(np.meshgrid(np.arange(20), np.arange(16), indexing="ij"), -1).astype(float))[
-        ..., 1
-    ]
-    np.testing.assert_allclose(sdf, np.abs(y) - W / 2, atol=5e-3)
 
 
 def test_other_lane_types_are_not_driven():
@@ -331,3 +286,16 @@ def test_region_crossing_the_raster_edge_is_not_clipped():
     assert dist[row, col] == pytest.approx(-W / 2, abs=0.01)
     row, col = (int(round(v)) for v in field.to_pixel(np.array([80.0, 10.0])))
     assert dist[row, col] == pytest.approx(10.0 - W / 2, abs=0.01)
+
+
+def test_lane_unions_are_cached_and_the_cache_is_bounded(monkeypatch):
+    import scgan_zoo.render.drivable as drivable
+
+    f = DrivableRegionFinder(highway())
+    first, _ = f.region(np.array([5.0, 0.0]), 0.0, 10.0)
+    again, _ = f.region(np.array([6.0, 0.0]), 0.0, 10.0)  # same lanes reached
+    assert again is first and len(f._unions) == 1
+    monkeypatch.setattr(drivable, "_UNION_CACHE", 2)
+    for x in (25.0, 45.0, 55.0):
+        f.region(np.array([x, 0.0]), 0.0, 1.0)
+    assert len(f._unions) <= 2
