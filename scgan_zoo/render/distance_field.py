@@ -203,7 +203,8 @@ class _SegmentSearch:
         The candidate's position in its tile's list rides in the low bits of the squared distance's
         float32 bit pattern (which, for non-negative floats, orders like the floats), so one minimum
         finds both. That costs the distances ``2**-(23 - bits)`` relative precision (a millimetre at
-        100 m for up to 1024 candidates per tile), far below the float16 storage's.
+        100 m for up to 1024 candidates per tile), far below the float16 storage's; tiles with more
+        candidates (very dense boundaries) switch to float64 patterns.
         """
         tile, seg, group = self.tile, self.seg, self.group
         # Cells: [tile * tile, pairs] squared distances (long rows), min over each tile's candidates,
@@ -213,20 +214,22 @@ class _SegmentSearch:
         stride = max(1, _CHUNK * len(group) // len(seg))  # tiles per chunk
         cuts = np.append(np.arange(0, len(group), stride), len(group))
         starts_pair = np.append(group, len(seg))
-        position = (np.arange(len(seg)) - np.repeat(group, np.diff(starts_pair))).astype(np.int32)
+        position = np.arange(len(seg)) - np.repeat(group, np.diff(starts_pair))
         bits = max(1, int(position.max()).bit_length())
-        if bits > 10:
-            raise ValueError(f"signed distance field: a tile has {int(position.max()) + 1} candidate segments (max 1024)")
-        low = np.int32((1 << bits) - 1)
-        d2_cells = np.empty((len(group), tile * tile), dtype=np.int32)
+        wide = bits > 10
+        pattern, as_float = (np.int64, np.float64) if wide else (np.int32, np.float32)
+        position = position.astype(pattern)
+        low = pattern((1 << bits) - 1)
+        d2_cells = np.empty((len(group), tile * tile), dtype=pattern)
         for g0, g1 in zip(cuts[:-1], cuts[1:], strict=True):
             p0, p1 = starts_pair[g0], starts_pair[g1]
-            d2 = self._dist2(self.tr[p0:p1] + u, self.tc[p0:p1] + v, seg[p0:p1]).view(np.int32)
+            d2 = self._dist2(self.tr[p0:p1] + u, self.tc[p0:p1] + v, seg[p0:p1])
+            d2 = (d2.astype(np.float64) if wide else d2).view(pattern)
             d2 &= ~low
             d2 |= position[p0:p1]
             d2_cells[g0:g1] = np.minimum.reduceat(np.ascontiguousarray(d2.T), group[g0:g1] - p0, axis=0)
         index = seg[group[:, None] + (d2_cells & low)]
-        d2_cells = (d2_cells & ~low).view(np.float32)
+        d2_cells = (d2_cells & ~low).view(as_float).astype(np.float32)
         # [sub_r, sub_c, block_r, block_c, u, v] -> grid rows (block_r, sub_r, u), cols (block_c, sub_c, v).
         nr, nc, outer = self.nr, self.nc, self.outer
 
@@ -264,14 +267,16 @@ def _check_inputs(region: BaseGeometry | None, field: RasterGeometry | None, til
     return field if field is not None else default_drivable_field()
 
 
-def _signed_field(segments: np.ndarray, field: RasterGeometry, tile: int) -> tuple[np.ndarray, np.ndarray | None]:
-    """The signed field of segments [R, 9] (each boundary segment once) and the index of each cell
-    centre's nearest segment (int64 [H, W]; None for an empty region)."""
+def _signed_field(table: np.ndarray, real: np.ndarray, field: RasterGeometry, tile: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """The signed field of the boundary (`boundary_segments` output) and the index (into ``real``)
+    of each cell centre's nearest segment, int64 [H, W] (None for an empty region)."""
     H, W = field.height, field.width
-    if len(segments) == 0:
+    if len(real) == 0:
         return np.full((H, W), np.inf, dtype=np.float16), None
-    start = segments[:, 0:2].astype(np.float64)
-    a, b = field.to_pixel(start), field.to_pixel(start + segments[:, 2:4])
+    # Each segment ends exactly where the next row starts: the scanline's parity needs rings whose
+    # consecutive segments share their vertices bit for bit (a + d need not round to it).
+    a = field.to_pixel(table[real, 0:2].astype(np.float64))
+    b = field.to_pixel(table[real + 1, 0:2].astype(np.float64))
     dist, index = _SegmentSearch(a, b, H, W, tile).cell_distances()
     dist_m = dist * np.float32(field.resolution)
     inside = _inside_cells(a, b, H, W)
@@ -297,8 +302,7 @@ def signed_distance_field(
         ``+inf`` everywhere when the region is empty.
     """
     field = _check_inputs(region, field, tile)
-    segments, real = boundary_segments(region)
-    return _signed_field(segments[real], field, tile)[0]
+    return _signed_field(*boundary_segments(region), field, tile)[0]
 
 
 def kink_cells(dist: np.ndarray, resolution: float, kink_tol: float = KINK_TOL) -> np.ndarray:
@@ -343,7 +347,7 @@ def drivable_field(
     """
     field = _check_inputs(region, field, tile)
     segments, real = boundary_segments(region)
-    dist, nearest = _signed_field(segments[real], field, tile)
+    dist, nearest = _signed_field(segments, real, field, tile)
     W = field.width
     cells = np.flatnonzero(kink_cells(dist, field.resolution, kink_tol)) if nearest is not None else np.zeros(0, np.int64)
     r, c = np.divmod(cells, W - 1)

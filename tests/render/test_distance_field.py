@@ -236,3 +236,17 @@ def test_runtime_kink_test_of_the_metrics_flags_the_same_cells():
     field = torch.from_numpy(dist.astype(np.float32))[None]
     _, _, fallback = fast_offroad_distance(centres, field, FIELD, [region], FieldLookup(), return_fallback=True)
     np.testing.assert_array_equal(fallback[0].numpy(), kink_cells(dist, FIELD.resolution).ravel())
+
+
+def test_dense_boundaries_with_many_candidates_per_tile():
+    # A finely sampled circle: over 1024 candidate segments per tile near its centre, where the
+    # candidate's position no longer fits the float32 pattern's spare bits (float64 patterns then).
+    circle = shapely.Point(0.0, 0.0).buffer(6.0, quad_segs=1200)
+    field = RasterGeometry(height=24, width=24, resolution=0.5, origin=(12, 12))
+    out = drivable_field(circle, field)
+    rc = np.stack(np.meshgrid(np.arange(24), np.arange(24), indexing="ij"), -1).reshape(-1, 2)
+    xy = field.to_actor(rc.astype(float))
+    exact = np.where(shapely.contains_xy(circle, xy[:, 0], xy[:, 1]), -1, 1) * shapely.distance(
+        circle.boundary, shapely.points(xy)
+    )
+    np.testing.assert_allclose(out.dist.astype(np.float64).ravel(), exact, rtol=2**-10, atol=1e-3)
