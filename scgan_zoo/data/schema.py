@@ -27,15 +27,17 @@ Headings in ``history``/``neighbors`` are relative to the target's heading at t_
 `RasterGeometry` is stored in ``meta.json`` under ``drivable_dist_geometry``. The kink cells
 (flat index ``row * Wd + col`` of the cell's top-left centre, sorted) and the segments make the fast
 off-road lookup exact where interpolating the field is not (`render.distance_field`); the segment
-index dtype is int32 when a region has more than 32767 boundary segments.
+index dtype is int32 when the segment table has more than 32767 rows (segments plus two per ring).
+A kink cell stored with -1 rows is left to the exact path.
 
 In a collated batch the keys lose their extension (``raster``, ``history``, ...): ``raster`` is
 float32 [B, 3, H, W] in [0, 1], arrays become tensors with a leading batch dimension,
 ``drivable_dist`` becomes float32, ``drivable`` is a list of WKB bytes and ``meta`` a list of dicts.
 The kink cells become an index map ``drivable_kink_index`` [B, Hd, Wd] (int16, int32 beyond 32766
 kink cells): at a kink cell's top-left centre its row in ``drivable_kink_segments`` int32
-[B, 1 + Nk, 4] (row 0 is unused), else 0; ``drivable_kink_segments`` and ``drivable_segments``
-float32 [B, S, 9] are zero-padded to the batch maximum (at least one row).
+[B, 1 + Nk, 4] (row 0 is unused; [B, 2, 1] when no sample has kink cells), else 0;
+``drivable_kink_segments`` and ``drivable_segments`` float32 [B, S, 9] are zero-padded to the batch
+maximum (at least one row).
 """
 
 from __future__ import annotations

@@ -321,7 +321,7 @@ def segment_distance(q: Tensor, segments: Tensor) -> Tensor:
     sign for every ``t``. Exact when the candidates hold a nearest boundary segment of each point.
     (Few, fused ops on contiguous operands: at these sizes an op's overhead exceeds its arithmetic.)
     """
-    ax, ay, dx, dy, inv_len2, nax, nay, nbx, nby = segments.permute(2, 0, 1).contiguous().unbind(0)  # [M, C]
+    ax, ay, dx, dy, inv_len2, nax, nay, nbx, nby = segments.unbind(-1)  # [M, C] (strided views)
     vx, vy = q[:, 0:1] - ax, q[:, 1:2] - ay
     t = torch.addcmul(vx * dx, vy, dy).mul_(inv_len2).clamp_(0.0, 1.0)
     vx = torch.addcmul(vx, t, dx, value=-1)  # q minus its nearest point on each candidate
@@ -436,6 +436,11 @@ def fast_offroad_distance(
             b = flat // P
             cell_rows = torch.add(kink_row.take(flat), b, alpha=N)
             nearest = refinement.kink_segments.to(device).reshape(B * N, C).index_select(0, cell_rows)
+            marked = nearest[:, 0] < 0  # cells the build left to the exact path
+            if bool(marked.any()):
+                trusted.view(-1)[flat[marked]] = False
+                flat, b, nearest = flat[~marked], b[~marked], nearest[~marked]
+        if len(flat):
             # rows of the flattened table: each stored one with the rows around it (its ring neighbours)
             rows = (torch.add(nearest, b[:, None], alpha=S)[..., None] + _RING_OFFSETS.to(device)).view(-1)
             C = 3 * C

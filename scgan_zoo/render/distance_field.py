@@ -42,6 +42,12 @@ from scgan_zoo.geometry import RasterGeometry
 KINK_TOL = 0.05
 """Metres: cells whose corner values are not a unit-slope plane within this are kink cells."""
 
+REFINE_MAX_RESOLUTION = 0.5
+"""Metres: on coarser fields the corners' nearest segments are not a reliable candidate set (a cell
+can hide whole boundary features), so their kink cells are all marked for the exact fallback."""
+
+_SLIVER_AREA = 1e-6  # m^2: rings with less area are degenerate (a union's zero-width slits)
+
 KINK_CORNERS = 4
 """Nearest segments stored per kink cell (one per corner); with their ring neighbours they are the
 cell's candidates (see `drivable_field`)."""
@@ -60,7 +66,10 @@ class DrivableField:
         dist: float16 [Hd, Wd] signed distance (m, negative inside; +inf everywhere if empty).
         kink_cells: int32 [N] sorted flat index ``row * Wd + col`` of each kink cell's top-left centre.
         kink_segments: int16 (int32 for > 32767 rows) [N, 4]: the row of ``segments`` nearest to each
-            corner centre of each kink cell (corners (r, c), (r, c + 1), (r + 1, c), (r + 1, c + 1)).
+            corner centre of each kink cell (corners (r, c), (r, c + 1), (r + 1, c), (r + 1, c + 1)),
+            or all -1 for a cell that needs the exact (shapely) distance: its candidates touch a vertex
+            shared by two rings (where the pseudo-normal side test is ambiguous), or the field is
+            coarser than `REFINE_MAX_RESOLUTION`.
         segments: float32 [S, 9], columns `schema.SEGMENT_COLUMNS`: the oriented boundary segments
             from ``a`` to ``a + d`` (region on the left), ``1 / |d|^2`` and the vertex pseudo-normals
             at both ends, actor-frame metres. Each ring is stored as a copy of its last segment, its
@@ -94,8 +103,9 @@ def _oriented_rings(region: BaseGeometry) -> list[np.ndarray]:
             v = shapely.get_coordinates(ring)[:-1]  # drop the closing point
             if len(v):
                 v = v[np.any(v != np.roll(v, 1, axis=0), axis=1) | (len(v) == 1)]  # repeated vertices
-            if len(v) >= 3:
-                rings.append(v)
+            x, y = v[:, 0] - v[:1, 0], v[:, 1] - v[:1, 1]
+            if len(v) >= 3 and abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) > 2 * _SLIVER_AREA:
+                rings.append(v)  # (zero-area slivers, e.g. from unions, bound nothing: dropped)
     return rings
 
 
@@ -202,9 +212,9 @@ class _SegmentSearch:
 
         The candidate's position in its tile's list rides in the low bits of the squared distance's
         float32 bit pattern (which, for non-negative floats, orders like the floats), so one minimum
-        finds both. That costs the distances ``2**-(23 - bits)`` relative precision (a millimetre at
-        100 m for up to 1024 candidates per tile), far below the float16 storage's; tiles with more
-        candidates (very dense boundaries) switch to float64 patterns.
+        finds both. That costs the squared distances ``2**-(23 - bits)`` relative precision (``bits``
+        for the tile with the most candidates; 6 mm at 100 m with 1024), below the float16 storage's
+        31 mm there; with more candidates (very dense boundaries) float64 patterns are used.
         """
         tile, seg, group = self.tile, self.seg, self.group
         # Cells: [tile * tile, pairs] squared distances (long rows), min over each tile's candidates,
@@ -305,6 +315,19 @@ def signed_distance_field(
     return _signed_field(*boundary_segments(region), field, tile)[0]
 
 
+def _at_shared_vertex(segments: np.ndarray, real: np.ndarray) -> np.ndarray:
+    """Rows [S] bool of segments with an end at a vertex that also belongs to another ring, or to its
+    own ring twice (rings touching at a point: valid, e.g. from unions, but the side of such a
+    vertex is not given by one pseudo-normal)."""
+    start = np.ascontiguousarray(segments[:, 0:2]).view(np.complex64)[:, 0]  # one value per point
+    end = np.ascontiguousarray(segments[:, 0:2] + segments[:, 2:4]).view(np.complex64)[:, 0]
+    values, counts = np.unique(start[real], return_counts=True)  # each vertex starts one real segment per ring pass
+    crowded = values[counts > 1]
+    if not len(crowded):
+        return np.zeros(len(segments), bool)
+    return np.isin(start, crowded) | np.isin(end, crowded)
+
+
 def kink_cells(dist: np.ndarray, resolution: float, kink_tol: float = KINK_TOL) -> np.ndarray:
     """Kink cells of a signed distance field [H, W] (see the module docstring): bool [H - 1, W - 1].
 
@@ -340,10 +363,13 @@ def drivable_field(
     Same arguments as `signed_distance_field` plus ``kink_tol`` (`kink_cells`). A kink cell's
     candidates are the segments nearest to its four corner centres (stored) and, for each, the
     previous and next segment along its ring (the rows around it in ``segments``: a point's nearest
-    segment may be a short one between those of the corners). On the test regions and the
-    benchmark's lane unions the distance to the nearest candidate was within 0.06 m of shapely's at
-    every sampled point of the kink cells, and exact at nearly all of them
-    (`tests/render/test_distance_field.py`).
+    segment may be a short one between those of the corners). On the test regions, the benchmark's
+    lane unions and the Argoverse 2 sample's regions the distance to the nearest candidate was within
+    0.06 m of shapely's at every sampled point of the kink cells, and exact at nearly all of them
+    (`tests/render/test_distance_field.py`); three boundary parts meeting near one cell can still
+    hide the nearest one (0.15 m in a constructed case). Cells whose candidates touch a vertex shared
+    by two rings, and all kink cells of fields coarser than `REFINE_MAX_RESOLUTION`, are marked for
+    the exact path (all -1).
     """
     field = _check_inputs(region, field, tile)
     segments, real = boundary_segments(region)
@@ -355,7 +381,13 @@ def drivable_field(
     kink_segments = np.zeros((len(cells), KINK_CORNERS), dtype=index_dtype)
     if len(cells):
         corner = (r[:, None] + _CORNERS[:, 0]) * W + (c[:, None] + _CORNERS[:, 1])  # [N, 4] flat centre index
-        kink_segments[:] = real[nearest.reshape(-1)[corner]]
+        rows = real[nearest.reshape(-1)[corner]]
+        shared = _at_shared_vertex(segments, real)  # [S] per row
+        exact = shared[rows - 1].any(1) | shared[rows].any(1) | shared[rows + 1].any(1)
+        if field.resolution > REFINE_MAX_RESOLUTION:
+            exact[:] = True
+        rows[exact] = -1
+        kink_segments[:] = rows
     return DrivableField(
         dist=dist,
         kink_cells=(r * W + c).astype(np.int32),
