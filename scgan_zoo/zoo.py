@@ -140,12 +140,12 @@ register_pretrained(PretrainedCfg(
                "64 x 64 raster at 1 m/px), 2-core CPU",
     config="configs/quickstart.yaml with --trainer.max_steps 450",
     generator_steps=450,
-    # test split (4 scenes, 435 samples), 20 samples per actor, measured with this file and schema-2
-    # data (`python -m scgan_zoo test --config configs/quickstart.yaml --ckpt_path <file>`); the
-    # schema-1 fast off-road path had given ORD 0.106 / 0.354 and ORFP 6.93 / 17.78
+    # test split (4 scenes, 435 samples), 20 samples per actor, measured with this file
+    # (`python -m scgan_zoo test --config configs/quickstart.yaml --ckpt_path <file>`; the same with
+    # schema-1 and schema-2 data: the quickstart's 1 m field sends its kink cells to the exact path)
     metrics={
-        "l2_mean3_avg": 2.132, "l2_mean3_final": 5.181, "ord_mean3_avg": 0.108, "ord_mean3_final": 0.356,
-        "orfp_mean3_avg": 7.24, "orfp_mean3_final": 18.31, "l2_min3_avg": 1.724, "l2_min3_final": 4.324,
+        "l2_mean3_avg": 2.132, "l2_mean3_final": 5.181, "ord_mean3_avg": 0.106, "ord_mean3_final": 0.354,
+        "orfp_mean3_avg": 6.93, "orfp_mean3_final": 17.78, "l2_min3_avg": 1.724, "l2_min3_final": 4.324,
         "l2_min20_avg": 1.395, "l2_min20_final": 3.471,
     },
     notes="A small SC-GAN-l2 (variety loss 10, K 3) for trying the API on CPU, not a paper-size model: "

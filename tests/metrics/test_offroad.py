@@ -9,6 +9,7 @@ import shapely
 import torch
 
 from scgan_zoo.data.datamodule import collate_drivable
+from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.metrics import FieldLookup, OffRoadDistance, OffRoadFalsePositive, field_geometry_from_batch
 from scgan_zoo.metrics.functional import (
     BoundaryRefinement,
@@ -324,3 +325,23 @@ def test_metrics_use_the_batch_refinement():
     for m in (fast, exact):
         m.update_from_batch(preds, batch)
     assert abs(float(fast.compute()) - float(exact.compute())) <= 0.01
+
+
+def test_marked_kink_cells_use_the_exact_distance():
+    # On a coarse field every kink cell is left to the exact path: no interpolation error there.
+    coarse = RasterGeometry(height=20, width=15, resolution=2.0, origin=(5, 7))
+    region = lane_regions()["cross"]
+    fields = collate_drivable([drivable_field(region, coarse).sample_entries()])
+    refinement = BoundaryRefinement.from_batch(fields)
+    g = torch.Generator().manual_seed(10)
+    pts = torch.rand(1, 3000, 2, generator=g) * torch.tensor([38.0, 28.0]) + torch.tensor([-10.0, -13.0])
+    fast, _, fallback = fast_offroad_distance(
+        pts, fields["drivable_dist"].float(), coarse, [region], return_fallback=True, refinement=refinement
+    )
+    exact, _ = exact_offroad_distance(pts, [region])
+    rc = coarse.to_pixel(pts[0]).floor().long()
+    cell = rc[:, 0].clamp(0, coarse.height - 2) * coarse.width + rc[:, 1].clamp(0, coarse.width - 2)
+    kink = torch.isin(cell, torch.from_numpy(drivable_field(region, coarse).kink_cells.astype("int64")))
+    inside = (rc[:, 0] >= 0) & (rc[:, 0] <= coarse.height - 2) & (rc[:, 1] >= 0) & (rc[:, 1] <= coarse.width - 2)
+    assert (kink & inside).any() and bool(fallback[0, kink & inside].all())
+    torch.testing.assert_close(fast[0, kink], exact[0, kink], rtol=0, atol=1e-4)

@@ -250,3 +250,24 @@ def test_dense_boundaries_with_many_candidates_per_tile():
         circle.boundary, shapely.points(xy)
     )
     np.testing.assert_allclose(out.dist.astype(np.float64).ravel(), exact, rtol=2**-10, atol=1e-3)
+
+
+def test_rings_touching_at_a_vertex_leave_their_kink_cells_to_the_exact_path():
+    # A U of boxes closed by two triangles meeting at (-1, 5): the hole touches the shell there.
+    u = shapely.union_all([shapely.box(-6, -6, 4, -3), shapely.box(-6, -3, -3, 5), shapely.box(1, -3, 4, 5)])
+    region = shapely.union_all([u, shapely.Polygon([(-3, 5), (-1, 5), (-3, 8)]), shapely.Polygon([(-1, 5), (1, 5), (1, 8)])])
+    out = drivable_field(region, FIELD)
+    marked = (out.kink_segments < 0).all(1)
+    assert marked.any() and not (out.kink_segments[~marked] < 0).any()
+    r, c = np.divmod(out.kink_cells[marked], FIELD.width)
+    near = FIELD.to_actor(np.stack([r, c], 1).astype(float) + 0.5)
+    assert np.hypot(near[:, 0] + 1, near[:, 1] - 5).min() < 1.0  # the marked cells surround (-1, 5)
+
+
+def test_coarse_fields_mark_every_kink_cell_and_slivers_are_dropped():
+    coarse = RasterGeometry(height=24, width=20, resolution=2.0, origin=(8, 10))
+    out = drivable_field(junction(), coarse)
+    assert len(out.kink_cells) and (out.kink_segments < 0).all()
+    sliver = shapely.Polygon([(0, 0), (10, 0), (10, 10), (0, 10)], [[(4, 4), (6, 4), (4, 4 + 1e-9)]])
+    table, real = boundary_segments(sliver)
+    assert len(real) == 4  # only the shell: the zero-area hole bounds nothing
