@@ -67,6 +67,13 @@ def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
     return batch
 
 
+def _valid_kink_rows(kink_segments: np.ndarray, n_segments: int) -> bool:
+    """Each row all -1, or all in 1 .. S - 2 (a row and its ring neighbours stay inside this sample's table)."""
+    exact = (kink_segments == -1).all(1)
+    inner = (kink_segments >= 1) & (kink_segments <= n_segments - 2)
+    return bool((exact | inner.all(1)).all())
+
+
 def collate_drivable(samples: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
     """The samples' distance fields (stacked), kink cell index maps and segments, padded (see `schema`)."""
     B = len(samples)
@@ -83,6 +90,12 @@ def collate_drivable(samples: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
                 f"sample {s.get('__url__', '?')}:{s.get('__key__', '?')}: drivable_kink_cells {c.shape}, "
                 f"drivable_kink_segments {k.shape} and drivable_segments {g.shape} must be [Nk] (cells in "
                 f"[0, {Hd * Wd})), [Nk, C] and [S, {ncol}]"
+            )
+        if len(k) and not _valid_kink_rows(k, len(g)):
+            raise ValueError(
+                f"sample {s.get('__url__', '?')}:{s.get('__key__', '?')}: drivable_kink_segments must hold, per "
+                f"row, either all -1 (exact path) or rows of drivable_segments in [1, {len(g) - 2}] (got values "
+                f"in [{k.min()}, {k.max()}])"
             )
     n = max(1, max(len(c) for c in cells))
     width = max([k.shape[1] for k in cand if len(k)], default=1)

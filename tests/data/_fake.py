@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ FIELD = RasterGeometry(12, 8, 4.0, (4, 4))
 
 
 def fake_sample(scene: str, actor: int, t: int) -> dict:
-    rng = np.random.default_rng(abs(hash((scene, actor, t))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{scene}/{actor}/{t}".encode()))  # hash() of str varies per process
     return {
         "raster": rng.integers(0, 255, (RASTER.height, RASTER.width, 3), dtype=np.uint8),
         "history": rng.normal(size=(5, 6)).astype(np.float32),

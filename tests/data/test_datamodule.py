@@ -1,5 +1,6 @@
 import logging
 
+import numpy as np
 import pytest
 import torch
 
@@ -193,7 +194,7 @@ def test_batch_carries_the_kink_cells_as_an_index_map(dataset):
 
 def test_collate_drivable_pads_and_maps_kink_cells():
     a, b = fake_sample("s", 0, 10), fake_sample("s", 1, 10)
-    b = {**b, "drivable_kink_cells": b["drivable_kink_cells"][:1], "drivable_kink_segments": b["drivable_kink_segments"][:1],
+    b = {**b, "drivable_kink_cells": b["drivable_kink_cells"][:1], "drivable_kink_segments": np.ones((1, 4), np.int16),
          "drivable_segments": b["drivable_segments"][:3]}
     out = collate_drivable([a, b])
     n_a = len(a["drivable_kink_cells"])
@@ -208,3 +209,16 @@ def test_collate_drivable_pads_and_maps_kink_cells():
     bad = {**b, "drivable_kink_cells": b["drivable_kink_cells"] + FIELD.height * FIELD.width}
     with pytest.raises(ValueError, match="drivable_kink_cells"):
         collate_drivable([a, bad])
+
+
+@pytest.mark.parametrize("row", [[2, 1, 1, 1], [0, 1, 1, 1], [-1, -1, 1, -1], [-2, -2, -2, -2]])
+def test_collate_drivable_rejects_candidate_rows_outside_the_sample(row):
+    """A candidate row (or its ring neighbours) outside the sample's segment table would read another
+    sample's segments; the only other legal value is a row of -1 (exact path)."""
+    sample = fake_sample("s", 0, 10)
+    sample = {**sample, "drivable_kink_cells": sample["drivable_kink_cells"][:2], "drivable_segments": sample["drivable_segments"][:3],
+              "drivable_kink_segments": np.array([[-1, -1, -1, -1], row], np.int16)}
+    with pytest.raises(ValueError, match=r"drivable_kink_segments must hold.*\[1, 1\]"):
+        collate_drivable([sample])
+    ok = {**sample, "drivable_kink_segments": np.array([[-1, -1, -1, -1], [1, 1, 1, 1]], np.int16)}
+    assert collate_drivable([ok])["drivable_kink_segments"][0, 1].tolist() == [-1, -1, -1, -1]
