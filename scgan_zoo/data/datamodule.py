@@ -43,8 +43,8 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from scgan_zoo.data.schema import SEGMENT_COLUMNS
-from scgan_zoo.data.shards import decode_sample, read_manifest
+from scgan_zoo.data.schema import SEGMENT_COLUMNS, check_drivable_arrays
+from scgan_zoo.data.shards import decode_sample, read_manifest, sample_name
 
 log = logging.getLogger(__name__)
 
@@ -67,42 +67,25 @@ def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
     return batch
 
 
-def _valid_kink_rows(kink_segments: np.ndarray, n_segments: int) -> bool:
-    """Each row all -1, or all in 1 .. S - 2 (a row and its ring neighbours stay inside this sample's table)."""
-    exact = (kink_segments == -1).all(1)
-    inner = (kink_segments >= 1) & (kink_segments <= n_segments - 2)
-    return bool((exact | inner.all(1)).all())
-
-
 def collate_drivable(samples: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
     """The samples' distance fields (stacked), kink cell index maps and segments, padded (see `schema`)."""
+    for s in samples:  # decode_sample checks shard data; this guards samples made elsewhere
+        try:
+            check_drivable_arrays(s)
+        except ValueError as e:
+            raise ValueError(f"sample {sample_name(s)}: {e}") from e
     B = len(samples)
     batch = {"drivable_dist": torch.from_numpy(np.stack([s["drivable_dist"] for s in samples]))}
     Hd, Wd = batch["drivable_dist"].shape[1:]
     cells = [np.asarray(s["drivable_kink_cells"]) for s in samples]
     cand = [np.asarray(s["drivable_kink_segments"]) for s in samples]
     segs = [np.asarray(s["drivable_segments"]) for s in samples]
-    ncol = len(SEGMENT_COLUMNS)
-    for s, c, k, g in zip(samples, cells, cand, segs, strict=True):
-        bad_cell = len(c) and (c.min() < 0 or c.max() >= Hd * Wd)
-        if c.ndim != 1 or k.ndim != 2 or len(k) != len(c) or g.ndim != 2 or g.shape[1] != ncol or bad_cell:
-            raise ValueError(
-                f"sample {s.get('__url__', '?')}:{s.get('__key__', '?')}: drivable_kink_cells {c.shape}, "
-                f"drivable_kink_segments {k.shape} and drivable_segments {g.shape} must be [Nk] (cells in "
-                f"[0, {Hd * Wd})), [Nk, C] and [S, {ncol}]"
-            )
-        if len(k) and not _valid_kink_rows(k, len(g)):
-            raise ValueError(
-                f"sample {s.get('__url__', '?')}:{s.get('__key__', '?')}: drivable_kink_segments must hold, per "
-                f"row, either all -1 (exact path) or rows of drivable_segments in [1, {len(g) - 2}] (got values "
-                f"in [{k.min()}, {k.max()}])"
-            )
     n = max(1, max(len(c) for c in cells))
     width = max([k.shape[1] for k in cand if len(k)], default=1)
     index_dtype = torch.int16 if n < torch.iinfo(torch.int16).max else torch.int32  # a smaller gather
     index = torch.zeros((B, Hd * Wd), dtype=index_dtype)
     out_cand = torch.zeros((B, n + 1, width), dtype=torch.int32)  # row 0: unused (index 0 = no kink cell)
-    out_segs = torch.zeros((B, max(1, max(len(g) for g in segs)), ncol), dtype=torch.float32)
+    out_segs = torch.zeros((B, max(1, max(len(g) for g in segs)), len(SEGMENT_COLUMNS)), dtype=torch.float32)
     for i, (c, k, g) in enumerate(zip(cells, cand, segs, strict=True)):
         index[i, torch.from_numpy(c.astype(np.int64))] = torch.arange(1, len(c) + 1, dtype=index_dtype)
         if len(k):

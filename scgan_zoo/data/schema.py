@@ -42,7 +42,11 @@ maximum (at least one row).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
 
 from scgan_zoo.geometry import RasterGeometry
 
@@ -89,6 +93,34 @@ SEGMENT_COLUMNS = ("ax", "ay", "dx", "dy", "inv_len2", "nax", "nay", "nbx", "nby
 """Columns of ``drivable_segments.npy``: the oriented boundary segment from ``a`` to ``a + d`` (region
 on its left), ``1 / |d|^2``, and the vertex pseudo-normals at ``a`` and ``a + d`` (actor-frame metres;
 see `scgan_zoo.render.distance_field`)."""
+
+
+def check_drivable_arrays(sample: Mapping[str, Any]) -> None:
+    """Raise ``ValueError`` naming the key unless a decoded sample's kink arrays fit its field and table.
+
+    ``drivable_kink_cells`` [Nk] must index cells of ``drivable_dist`` [Hd, Wd]; ``drivable_kink_segments``
+    [Nk, C] must hold, per row, either all -1 (exact path) or rows 1 .. S - 2 of ``drivable_segments``
+    [S, 9] (a row and its ring neighbours stay inside this sample's table: in a batch, anything else
+    would read another sample's segments).
+    """
+    field_shape = np.shape(sample["drivable_dist"])
+    if len(field_shape) != 2:
+        raise ValueError(f"drivable_dist must be [Hd, Wd], got {field_shape}")
+    n_cells = field_shape[0] * field_shape[1]
+    c, k, g = (np.asarray(sample[key]) for key in ("drivable_kink_cells", "drivable_kink_segments", "drivable_segments"))
+    ncol = len(SEGMENT_COLUMNS)
+    shapes_ok = c.ndim == 1 and k.ndim == 2 and len(k) == len(c) and g.ndim == 2 and g.shape[1] == ncol
+    if not shapes_ok or (len(c) and (c.min() < 0 or c.max() >= n_cells)):
+        raise ValueError(
+            f"drivable_kink_cells {c.shape}, drivable_kink_segments {k.shape} and drivable_segments {g.shape} must "
+            f"be [Nk] (cells in [0, {n_cells})), [Nk, C] and [S, {ncol}]"
+        )
+    outside = np.flatnonzero((k < 1) | (k > len(g) - 2)) // max(1, k.shape[1])  # rows with a value off the table
+    if not (k[outside] == -1).all():  # (row reductions over 4 columns are ~10x slower in numpy)
+        raise ValueError(
+            f"drivable_kink_segments must hold, per row, either all -1 (exact path) or rows of drivable_segments "
+            f"in [1, {len(g) - 2}] (got values in [{k.min()}, {k.max()}])"
+        )
 
 
 def default_drivable_field() -> RasterGeometry:

@@ -20,7 +20,7 @@ import json
 import logging
 import tarfile
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 import shapely
 
-from scgan_zoo.data.schema import KEYS, SCHEMA_VERSION, SampleConfig
+from scgan_zoo.data.schema import KEYS, SCHEMA_VERSION, SampleConfig, check_drivable_arrays
 from scgan_zoo.io import atomic_path, atomic_write_bytes, remove_stale_temps
 from scgan_zoo.scene import Scene
 
@@ -68,9 +68,14 @@ def encode_sample(sample: dict[str, Any], png_compression: int = 1) -> dict[str,
     return out
 
 
+def sample_name(sample: Mapping[str, Any]) -> str:
+    """``shard URL:key`` of a raw or decoded sample, for error messages (``?`` where unknown)."""
+    return f"{sample.get('__url__', '?')}:{sample.get('__key__', '?')}"
+
+
 def decode_sample(raw: dict[str, Any]) -> dict[str, Any]:
     """WebDataset raw dict (bytes per key) -> arrays. Raises ``ValueError`` naming the sample and key."""
-    name = f"{raw.get('__url__', '?')}:{raw.get('__key__', '?')}"
+    name = sample_name(raw)
     missing = [k for k in KEYS if k not in raw]
     if missing:
         raise ValueError(f"sample {name}: missing keys {missing}")
@@ -85,6 +90,7 @@ def decode_sample(raw: dict[str, Any]) -> dict[str, Any]:
                 out[k[:-4]] = np.load(io.BytesIO(raw[k]), allow_pickle=False)
         out["drivable"] = bytes(raw["drivable.wkb"])
         out["meta"] = json.loads(raw["meta.json"])
+        check_drivable_arrays(out)
     except Exception as e:  # noqa: BLE001 - re-raised with the sample's name
         raise ValueError(f"sample {name}: {e}") from e
     return out

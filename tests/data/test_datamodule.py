@@ -6,6 +6,7 @@ import torch
 
 from scgan_zoo.data import TrajectoryDataModule
 from scgan_zoo.data.datamodule import ShardStream, collate_drivable, to_float_batch
+from scgan_zoo.data.shards import encode_sample, write_shard
 from tests.data._fake import FIELD, RASTER, fake_sample, write_fake_dataset
 
 
@@ -121,6 +122,26 @@ def test_corrupt_sample_and_shard_skipped_and_counted(dataset, caplog):
         list(strict.make_stream("val", train=False))
 
 
+def test_sample_with_candidate_rows_outside_its_table_skipped_or_strict_error(dataset, caplog):
+    """Malformed kink arrays are corrupt data like any other: the sample is skipped (and counted), or
+    with ``strict`` the error names its shard, key and field; the batch's other samples are kept."""
+    shard = dataset / "val" / "shard-000000.tar"
+    samples = [fake_sample("val0", a, 10) for a in range(5)]
+    bad = samples[2]
+    bad["drivable_kink_segments"] = np.full_like(bad["drivable_kink_segments"], len(bad["drivable_segments"]))
+    write_shard(shard, (encode_sample(s) for s in samples))
+    dm = TrajectoryDataModule(root=str(dataset), batch_size=2, num_workers=0)
+    stream = dm.make_stream("val", train=False)
+    with caplog.at_level(logging.WARNING):
+        keys = keys_of(list(stream))
+    bad_key = encode_sample(bad)["__key__"]
+    assert len(keys) == 8 and stream.skipped == 1 and ("val0", "2") not in keys and ("val0", "3") in keys
+    assert bad_key in caplog.text and "drivable_kink_segments must hold" in caplog.text
+    strict = TrajectoryDataModule(root=str(dataset), batch_size=2, num_workers=0, strict=True)
+    with pytest.raises(ValueError, match=rf"shard-000000\.tar:{bad_key}: drivable_kink_segments must hold"):
+        list(strict.make_stream("val", train=False))
+
+
 def test_missing_and_incomplete_dataset_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="manifest.json"):
         TrajectoryDataModule(root=str(tmp_path / "nope")).train_dataloader()
@@ -209,6 +230,8 @@ def test_collate_drivable_pads_and_maps_kink_cells():
     bad = {**b, "drivable_kink_cells": b["drivable_kink_cells"] + FIELD.height * FIELD.width}
     with pytest.raises(ValueError, match="drivable_kink_cells"):
         collate_drivable([a, bad])
+    with pytest.raises(ValueError, match=r"drivable_dist must be \[Hd, Wd\]"):
+        collate_drivable([{**b, "drivable_dist": b["drivable_dist"].ravel()}])
 
 
 @pytest.mark.parametrize("row", [[2, 1, 1, 1], [0, 1, 1, 1], [-1, -1, 1, -1], [-2, -2, -2, -2]])
