@@ -2,13 +2,22 @@
 
     python benchmarks/bench_train.py                         # the quickstart config, on the CPU
     python benchmarks/bench_train.py --config configs/models/scgan.yaml --device cuda   # paper size, GPU
+    python benchmarks/bench_train.py --data data/quickstart --modes random all_keys lean in_memory
 
 One *training sample* here is one actor in a generator update; with ``n_critic = 3`` each generator
 update also consumes 3 critic batches, so ``samples/s = generator_steps * batch_size / seconds``
 includes the critic's work. The model is built from the config exactly as ``python -m scgan_zoo fit``
-builds it; batches are synthetic tensors of the config's raster size (data loading is measured by
-``bench_data.py``), so this isolates the optimisation cost. The first ``--warmup`` generator steps are
-not timed.
+builds it. ``--modes`` chooses where the batches come from, each timed in the same run:
+
+* ``random``: one synthetic batch of the config's raster size, reused (the optimisation cost alone);
+* ``all_keys``: real shards of ``--data`` through `TrajectoryDataModule`, decoding every key (what
+  training batches did before the lean training keys: ``train_metric_data=True``);
+* ``lean``: real shards, decoding only what training reads (the default);
+* ``in_memory``: ``lean`` with the training split kept in memory (``in_memory=True``), after one
+  untimed pass that fills it.
+
+Fetching the batches (reading, decoding, collating, float conversion) is inside the timed loop. The first
+``--warmup`` generator steps are not timed.
 """
 
 from __future__ import annotations
@@ -50,6 +59,29 @@ def synthetic_batch(batch_size: int, height: int, width: int, field: tuple[int, 
     return batch
 
 
+def batches(mode: str, args: argparse.Namespace, dm_hparams: dict, batch_size: int, height: int, width: int,
+            device: torch.device):
+    """An endless iterator of training batches for ``mode`` (see the module docstring)."""
+    if mode == "random":
+        batch = synthetic_batch(batch_size, height, width, (30, 20), device)
+        while True:
+            yield batch
+    from scgan_zoo.data import TrajectoryDataModule
+    from scgan_zoo.data.datamodule import to_float_batch
+
+    dm = TrajectoryDataModule(root=str(args.data), batch_size=batch_size, num_workers=args.num_workers,
+                              shuffle_buffer=dm_hparams.get("shuffle_buffer", 500), seed=0,
+                              train_metric_data=mode == "all_keys", in_memory=mode == "in_memory")
+    loader = dm.train_dataloader()
+    if mode == "in_memory":
+        for _ in loader:  # fill the cache (one epoch), untimed
+            pass
+    while True:
+        for b in loader:
+            b = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in b.items()}
+            yield to_float_batch(b)
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", type=Path, default=ROOT / "configs" / "quickstart.yaml")
@@ -57,7 +89,12 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--batch-size", type=int, default=None, help="default: the config's")
     p.add_argument("--steps", type=int, default=5, help="timed generator steps")
     p.add_argument("--warmup", type=int, default=1)
+    p.add_argument("--data", type=Path, default=None, help="a dataset (manifest + shards) for the shard modes")
+    p.add_argument("--modes", nargs="+", default=["random"], choices=["random", "all_keys", "lean", "in_memory"])
+    p.add_argument("--num-workers", type=int, default=0, help="dataloader workers of the shard modes")
     args = p.parse_args(argv)
+    if any(m != "random" for m in args.modes) and args.data is None:
+        p.error("--modes other than random need --data")
 
     cli = cli_main(["--config", str(args.config), "--trainer.logger", "false"], run=False)
     task, dm = cli.model, cli.datamodule
@@ -67,8 +104,8 @@ def main(argv: list[str] | None = None) -> dict:
     device = torch.device(args.device)
     task.to(device).train()
     gen_opt, critic_opt = task.configure_optimizers()
-    batch = synthetic_batch(batch_size, height, width, (30, 20), device)
     n_critic = task.hparams.n_critic
+    source = iter(())
 
     def sync() -> None:
         if device.type == "cuda":
@@ -77,11 +114,12 @@ def main(argv: list[str] | None = None) -> dict:
     def generator_cycle() -> None:
         # The same work as TrajectoryGAN.training_step over n_critic batches, without the Trainer.
         for _ in range(n_critic):
+            batch = next(source)
             real, weight = task._real_futures(batch)
             with torch.no_grad():
                 fake = task.model.generator(batch, num_samples=1)[:, 0]
             w = task.critic_loss_fn(task.model.critic(batch, real), task.model.critic(batch, fake), weight)
-            gp = task.gradient_penalty_fn(lambda tr: task.model.critic(batch, tr), real, fake, weight)
+            gp = task.gradient_penalty_fn(lambda tr, b=batch: task.model.critic(b, tr), real, fake, weight)
             critic_opt.zero_grad()
             (w + task.hparams.gradient_penalty_weight * gp).backward()
             critic_opt.step()
@@ -94,16 +132,24 @@ def main(argv: list[str] | None = None) -> dict:
         loss.backward()
         gen_opt.step()
 
-    for _ in range(args.warmup):
-        generator_cycle()
-    sync()
-    if device.type == "cuda":
-        torch.cuda.reset_peak_memory_stats()
-    t0 = time.perf_counter()
-    for _ in range(args.steps):
-        generator_cycle()
-    sync()
-    seconds = time.perf_counter() - t0
+    timings = {}
+    for mode in args.modes:
+        source = batches(mode, args, dict(dm.hparams), batch_size, height, width, device)
+        for _ in range(args.warmup):
+            generator_cycle()
+        sync()
+        if device.type == "cuda":
+            torch.cuda.reset_peak_memory_stats()
+        t0 = time.perf_counter()
+        for _ in range(args.steps):
+            generator_cycle()
+        sync()
+        seconds = time.perf_counter() - t0
+        timings[mode] = {
+            "seconds_per_generator_step": round(seconds / args.steps, 4),
+            "training_samples_per_s": round(args.steps * batch_size / seconds, 2),
+            "critic_batches_per_s": round(args.steps * n_critic / seconds, 3),
+        }
     result = {
         "benchmark": "train",
         "config": str(args.config.relative_to(ROOT) if args.config.is_relative_to(ROOT) else args.config),
@@ -115,9 +161,10 @@ def main(argv: list[str] | None = None) -> dict:
         "n_critic": n_critic,
         "variety_samples": task.hparams.variety_samples if task.hparams.variety_loss_weight > 0 else 0,
         "generator_steps_timed": args.steps,
-        "seconds_per_generator_step": round(seconds / args.steps, 4),
-        "training_samples_per_s": round(args.steps * batch_size / seconds, 2),
-        "critic_batches_per_s": round(args.steps * n_critic / seconds, 3),
+        "data": str(args.data) if args.data else None,
+        "num_workers": args.num_workers,
+        "modes": timings,
+        **timings[args.modes[0]],
     }
     if device.type == "cuda":
         result["peak_memory_gib"] = round(torch.cuda.max_memory_allocated(device) / 2**30, 3)

@@ -13,12 +13,26 @@ the data's), optionally small CPU networks (``--cpu-networks``) and a learning r
 (``--gan-lr``/``--gan-betas``); in-training validation, the logger and the configs' callbacks are
 turned off, and the strategy is ``auto`` (one device).
 
+Seeds: ``--seeds N`` runs seeds 0 .. N-1 of the models in ``--multi-seed`` (default SC-GAN, SC-GAN-l2 and
+GAN-concat-scene), one seed (0) of the others; tables show the mean over seeds, the CSVs also
+``<column>_std`` (sample standard deviation) and ``seeds``.
+
+Learning-rate search (``--lr-grid``): the paper tuned each model's generator and critic learning rates
+by grid search. Here each GAN is trained with every ``G,C`` pair of the grid for ``--search-steps``
+generator steps (seed 0) and the pair with the lowest ``--select-metric`` on the **validation** split
+(default ``l2_mean3_avg``; the test split is never looked at) is used for all its seeds. Each trial's
+record is ``runs/search/<config>.lr<G>_<C>.json``; every run JSON and table names its pick.
+
+``constant_velocity`` (no training) is a row of every table: ``test`` through `ForecastEvaluation`.
+
 Outputs under ``<out>/<name>/``:
 
-* ``runs/<config>.json`` per run: CLI arguments, seed, generator/optimizer steps, training batches,
-  batch size, data counts per split, wall times and the test metrics (`scgan_zoo.metrics.paper_metrics`
-  keys). A run whose JSON exists (with the same arguments) is skipped, so a killed script resumes;
-  the trained weights are kept in ``--work-dir`` and a run whose checkpoint exists is only tested.
+* ``runs/<config>.seed<S>.json`` per run: CLI arguments, seed, learning rates, generator/optimizer steps,
+  training batches, batch size, data counts per split, wall times, the validation and the test metrics
+  (`scgan_zoo.metrics.paper_metrics` keys + ``min20_over_mean3``). A run whose JSON exists (with the same
+  arguments) is skipped, so a killed script resumes; a run also checkpoints every ``--ckpt-every``
+  generator steps in ``--work-dir`` and a restarted run continues from its last checkpoint (exactly:
+  `TrajectoryGAN` resumes bit for bit), and a run whose final checkpoint exists is only evaluated.
 * ``table1.{md,csv}`` (GAN-only comparison), ``table2.{md,csv}`` (with l2 loss) and ``table3.{md,csv}``
   (critic ablations) in the paper's column layout, and ``tables.md`` with all three.
 
@@ -32,8 +46,10 @@ import csv
 import hashlib
 import io
 import json
+import math
 import os
 import platform
+import statistics
 import sys
 import tempfile
 import time
@@ -47,15 +63,18 @@ REPO = Path(__file__).resolve().parents[1]
 
 TABLES: dict[str, tuple[str, list[str]]] = {
     "table1": ("Table I: GAN-only comparison",
-               ["gan_no_scene", "gan_concat_scene", "gan_lstm_no_scene", "gan_lstm_concat_scene", "scgan"]),
-    "table2": ("Table II: with the l2 loss", ["social_lstm", "social_gan", "scgan_l2"]),
-    "table3": ("Table III: critic ablations", ["scgan_1channel", "scgan_mnet", "scgan_no_scene", "scgan"]),
+               ["constant_velocity", "gan_no_scene", "gan_concat_scene", "gan_lstm_no_scene", "gan_lstm_concat_scene",
+                "scgan"]),
+    "table2": ("Table II: with the l2 loss", ["constant_velocity", "social_lstm", "social_gan", "scgan_l2"]),
+    "table3": ("Table III: critic ablations",
+               ["constant_velocity", "scgan_1channel", "scgan_mnet", "scgan_no_scene", "scgan"]),
 }
+UNTRAINED = {"constant_velocity"}
 DISPLAY = {
     "gan_no_scene": "GAN-no-scene", "gan_concat_scene": "GAN-concat-scene", "gan_lstm_no_scene": "GAN-LSTM-no-scene",
     "gan_lstm_concat_scene": "GAN-LSTM-concat-scene", "scgan": "SC-GAN", "social_lstm": "Social-LSTM",
     "social_gan": "Social-GAN", "scgan_l2": "SC-GAN-l2", "scgan_1channel": "SC-GAN-1channel",
-    "scgan_mnet": "SC-GAN-MNet", "scgan_no_scene": "SC-GAN-no-scene",
+    "scgan_mnet": "SC-GAN-MNet", "scgan_no_scene": "SC-GAN-no-scene", "constant_velocity": "Constant velocity",
 }
 # (paper_metrics key, column header): l2 / ORD / ORFP mean@3, then l2 min@3 and min@20; avg and final each.
 COLUMNS: list[tuple[str, str]] = [
@@ -64,16 +83,19 @@ COLUMNS: list[tuple[str, str]] = [
     ("orfp_mean3_avg", "ORFP mean@3 avg (%)"), ("orfp_mean3_final", "ORFP mean@3 final (%)"),
     ("l2_min3_avg", "l2 min@3 avg (m)"), ("l2_min3_final", "l2 min@3 final (m)"),
     ("l2_min20_avg", "l2 min@20 avg (m)"), ("l2_min20_final", "l2 min@20 final (m)"),
+    # diversity (not paper columns): spread of the 20 samples' 4 s points, and min@20 / mean@3 (1 = collapsed)
+    ("spread20_final", "spread@20 final (m)"), ("min20_over_mean3", "min@20 / mean@3"),
 ]
 # Small networks for CPU budgets (the quickstart's sizes); the social models keep their paper sizes.
 CPU_NETWORKS: dict[str, dict[str, Any]] = {
-    "SCGAN": dict(noise_dim=8, backbone="mobilenetv3_small_050", generator_history_hidden=[64],
+    "SCGAN": dict(noise_dim=16, backbone="mobilenetv3_small_050", generator_history_hidden=[64],
                   generator_decoder_hidden=[128], critic_backbone="mobilenetv3_small_050", critic_base_channels=16,
                   critic_num_blocks=4, critic_state_channels=8),
-    "BaselineGAN": dict(noise_dim=8, backbone="mobilenetv3_small_050", generator_history_hidden=[64],
+    "BaselineGAN": dict(noise_dim=16, backbone="mobilenetv3_small_050", generator_history_hidden=[64],
                         generator_decoder_hidden=[128], critic_scene_base_channels=16, critic_scene_num_blocks=4),
     "SocialGAN": {},
     "SocialLSTM": {},
+    "ConstantVelocity": {},
 }
 MODEL_PREFIX = "--model.init_args.model.init_args."
 
@@ -107,39 +129,48 @@ def load_config(path: Path) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- one run
-def run_args(config: str, opts: argparse.Namespace, ckpt_dir: Path) -> list[str]:
-    """The ``python -m scgan_zoo fit`` arguments of one run."""
+def run_args(config: str, opts: argparse.Namespace, ckpt_dir: Path, seed: int, steps: int,
+             lrs: tuple[float, float] | None) -> list[str]:
+    """The ``python -m scgan_zoo fit`` arguments of one run (``lrs``: generator and critic learning rates)."""
     path = REPO / "configs" / "models" / f"{config}.yaml"
     cfg = load_config(path)
     task_cls = cfg["model"]["class_path"].rsplit(".", 1)[1]
     model_cls = cfg["model"]["init_args"]["model"]["class_path"].rsplit(".", 1)[1]
     gan = task_cls == "TrajectoryGAN"
-    steps = opts.steps if gan else opts.steps * opts.n_critic_equivalent
-    args = [
-        "--config", str(path.relative_to(REPO)), "--config", str(opts.data_config),
-        "--seed_everything", str(opts.seed),
-        "--trainer.max_steps", str(steps), "--trainer.accelerator", opts.accelerator, "--trainer.devices", "1",
-        "--trainer.strategy", "auto", "--trainer.logger", "false", "--trainer.callbacks", "[]",
-        "--trainer.enable_checkpointing", "false", "--trainer.limit_val_batches", "0",
+    steps = steps if gan else steps * opts.n_critic_equivalent
+    trained = config not in UNTRAINED
+    args = ["--config", str(path.relative_to(REPO)), "--config", str(opts.data_config), "--seed_everything", str(seed)]
+    if trained:
+        ckpt_cb = {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                   "init_args": {"dirpath": str(ckpt_dir), "save_last": True, "save_top_k": 0,
+                                 "every_n_train_steps": opts.ckpt_every if gan else opts.ckpt_every * opts.n_critic_equivalent}}
+        args += ["--trainer.max_steps", str(steps), "--trainer.callbacks", yaml_value([ckpt_cb])]
+    else:
+        args += ["--trainer.callbacks", "[]"]
+    args += [
+        "--trainer.accelerator", opts.accelerator, "--trainer.devices", "1",
+        "--trainer.strategy", "auto", "--trainer.logger", "false", "--trainer.limit_val_batches", "0",
         "--trainer.enable_progress_bar", "false", "--trainer.enable_model_summary", "false",
         "--trainer.default_root_dir", str(ckpt_dir),
         "--data.root", str(opts.data_root), "--data.synthetic", "null", "--data.batch_size", str(opts.batch_size),
         "--data.num_workers", str(opts.num_workers), "--data.shuffle_buffer", str(opts.shuffle_buffer),
-        "--data.seed", str(opts.seed),
+        "--data.seed", str(seed),
     ]
+    if opts.in_memory and trained:
+        args += ["--data.in_memory", "true"]
     if opts.eval_batch_size:
         args += ["--data.eval_batch_size", str(opts.eval_batch_size)]
     model_args: dict[str, Any] = {}
     if opts.cpu_networks:
         model_args.update(CPU_NETWORKS[model_cls])
-    if opts.raster and model_cls == "SCGAN":
+    if opts.raster and model_cls in ("SCGAN", "BaselineGAN"):
         h, w, res, oy, ox = opts.raster
         model_args.update(height=int(h), width=int(w), resolution=res, origin=[oy, ox])
     for k, v in model_args.items():
         args += [MODEL_PREFIX + k, yaml_value(v)]
-    if gan and opts.gan_lr is not None:
-        for opt in ("generator_optimizer", "critic_optimizer"):
-            args += [f"--model.init_args.{opt}.init_args.lr", str(opts.gan_lr)]
+    if gan and lrs is not None:
+        for opt, lr in zip(("generator_optimizer", "critic_optimizer"), lrs, strict=True):
+            args += [f"--model.init_args.{opt}.init_args.lr", str(lr)]
             if opts.gan_betas is not None:
                 args += [f"--model.init_args.{opt}.init_args.betas", yaml_value(list(opts.gan_betas))]
     return args
@@ -152,12 +183,21 @@ def data_counts(root: Path) -> dict[str, dict[str, int]]:
     return {k: {"scenes": int(v.get("scenes", 0)), "samples": int(v["samples"])} for k, v in splits.items()}
 
 
-def run_one(config: str, opts: argparse.Namespace, result_path: Path) -> dict[str, Any]:
-    """Fit (unless the work dir has this run's checkpoint) and test one config; returns the result record."""
+def _evaluate(trainer: Any, model: Any, dm: Any, split: str) -> dict[str, float]:
+    trainer.limit_val_batches = trainer.limit_test_batches = 1.0  # fit ran without in-training validation
+    run = trainer.validate if split == "val" else trainer.test
+    (metrics,) = run(model, datamodule=dm, verbose=False)
+    return {k.removeprefix(f"{split}/"): float(v) for k, v in sorted(metrics.items())}
+
+
+def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int, steps: int,
+            lrs: tuple[float, float] | None, evaluate: tuple[str, ...] = ("val", "test")) -> dict[str, Any]:
+    """Fit (resuming from this run's last checkpoint; skipped when its final checkpoint exists) and evaluate one
+    run; returns its record, written atomically to ``result_path``."""
     from scgan_zoo.cli import cli_main
 
-    work = opts.work_dir / opts.name / config
-    args = run_args(config, opts, work)
+    work = opts.work_dir / opts.name / result_path.stem
+    args = run_args(config, opts, work, seed, steps, lrs)
     digest = hashlib.sha1(json.dumps(args).encode()).hexdigest()[:12]
     ckpt = work / f"final-{digest}.ckpt"
     if result_path.is_file():
@@ -173,21 +213,24 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path) -> dict[st
         sys.argv = argv
     trainer, model, dm = cli.trainer, cli.model, cli.datamodule
     fit_s = 0.0
-    if ckpt.is_file():
-        print(f"[{config}] testing the checkpoint {ckpt}", file=sys.stderr)
-        test_ckpt: str | None = str(ckpt)
+    if config in UNTRAINED:
+        pass
+    elif ckpt.is_file():
+        print(f"[{result_path.stem}] evaluating the checkpoint {ckpt}", file=sys.stderr)
+        model = type(model).load_from_checkpoint(ckpt, map_location="cpu")
     else:
-        print(f"[{config}] fit: {' '.join(args)}", file=sys.stderr)
+        last = work / "last.ckpt"
+        resume = str(last) if last.is_file() else None
+        print(f"[{result_path.stem}] fit{' (resumed)' if resume else ''}: {' '.join(args)}", file=sys.stderr)
         t0 = time.perf_counter()
-        trainer.fit(model, datamodule=dm)
+        trainer.fit(model, datamodule=dm, ckpt_path=resume)
         fit_s = time.perf_counter() - t0
         tmp = ckpt.with_suffix(".ckpt.tmp")
         trainer.save_checkpoint(tmp)
         os.replace(tmp, ckpt)
-        test_ckpt = None
     t0 = time.perf_counter()
-    (metrics,) = trainer.test(model, datamodule=dm, ckpt_path=test_ckpt, verbose=False)
-    test_s = time.perf_counter() - t0
+    results = {split: _evaluate(trainer, model, dm, split) for split in evaluate}
+    eval_s = time.perf_counter() - t0
     gan = hasattr(model, "generator_steps")  # TrajectoryGAN; SocialLSTMTask takes one optimizer step per batch
     generator_steps = int(model.generator_steps) if gan else None
     critic_steps = int(model.critic_steps) if gan else 0
@@ -199,19 +242,21 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path) -> dict[st
         "parameters": sum(p.numel() for p in model.model.parameters()),
         "cli_args": args,
         "command": "python -m scgan_zoo fit " + " ".join(args),
-        "seed": opts.seed,
+        "seed": seed,
+        "learning_rates": {"generator": lrs[0], "critic": lrs[1]} if (gan and lrs) else None,
         "generator_steps": generator_steps,
         "critic_steps": critic_steps,
-        "optimizer_steps": int(trainer.global_step) + critic_steps,
+        "optimizer_steps": (generator_steps or 0) + critic_steps if gan else int(trainer.global_step),
         "training_batches": critic_steps if gan else int(trainer.global_step),
         "batch_size": opts.batch_size,
         "data_root": str(opts.data_root),
         "data_config": str(opts.data_config),
         "data_counts": data_counts(opts.data_root),
         "fit_seconds": round(fit_s, 2),
-        "test_seconds": round(test_s, 2),
-        "checkpoint": str(ckpt),
-        "metrics": {k.removeprefix("test/"): float(v) for k, v in sorted(metrics.items())},
+        "eval_seconds": round(eval_s, 2),
+        "checkpoint": str(ckpt) if config not in UNTRAINED else None,
+        "val_metrics": results.get("val", {}),
+        "metrics": results.get("test", {}),
         "environment": {"torch": torch.__version__, "python": platform.python_version(), "machine": platform.machine(),
                         "processor": platform.processor() or platform.machine(), "threads": opts.threads,
                         "accelerator": opts.accelerator},
@@ -221,19 +266,76 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path) -> dict[st
     return record
 
 
+# ---------------------------------------------------------------------- learning-rate search
+def parse_lr_pair(text: str) -> tuple[float, float]:
+    """``"G,C"`` (generator, critic) or ``"LR"`` (both) -> ``(G, C)``."""
+    parts = [float(x) for x in text.split(",")]
+    if len(parts) == 1:
+        parts *= 2
+    if len(parts) != 2 or min(parts) <= 0:
+        raise argparse.ArgumentTypeError(f"learning-rate pair must be 'G,C' or 'LR' with positive values, got {text!r}")
+    return parts[0], parts[1]
+
+
+def lr_tag(lrs: tuple[float, float]) -> str:
+    return f"lr{lrs[0]:g}_{lrs[1]:g}"
+
+
+def search_learning_rates(config: str, opts: argparse.Namespace, out: Path) -> dict[str, Any]:
+    """Train ``config`` with every pair of ``--lr-grid`` for ``--search-steps`` (seed 0) and pick the lowest
+    validation ``--select-metric``; returns ``{"pick": (G, C), "trials": [...], "metric": ...}``."""
+    trials = []
+    for lrs in opts.lr_grid:
+        rec = run_one(config, opts, out / "runs" / "search" / f"{config}.{lr_tag(lrs)}.json", 0, opts.search_steps, lrs,
+                      evaluate=("val",))
+        value = rec["val_metrics"].get(opts.select_metric, math.nan)
+        trials.append({"learning_rates": list(lrs), opts.select_metric: value})
+    finite = [t for t in trials if math.isfinite(t[opts.select_metric])]
+    if not finite:
+        raise SystemExit(f"{config}: no learning-rate trial gave a finite validation {opts.select_metric}")
+    best = min(finite, key=lambda t: t[opts.select_metric])
+    return {"pick": tuple(best["learning_rates"]), "trials": trials, "metric": opts.select_metric,
+            "search_steps": opts.search_steps}
+
+
 # ---------------------------------------------------------------------- tables
+def aggregate(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean, sample std and count over the seeds of one model, per column; plus the shared fields."""
+    first = records[0]
+    mean, std = {}, {}
+    for k, _ in COLUMNS:
+        vals = [r["metrics"][k] for r in records if k in r["metrics"]]
+        if vals:
+            mean[k] = statistics.fmean(vals)
+            std[k] = statistics.stdev(vals) if len(vals) > 1 else math.nan
+    return {**first, "metrics": mean, "metrics_std": std, "seeds": sorted(r["seed"] for r in records)}
+
+
+def _cell(agg: dict[str, Any] | None, k: str) -> str:
+    if not agg or k not in agg["metrics"]:
+        return "n/a"
+    value, sd = agg["metrics"][k], agg["metrics_std"].get(k, math.nan)
+    return f"{value:.3f} ± {sd:.3f}" if math.isfinite(sd) else f"{value:.3f}"
+
+
+def _lr_cell(agg: dict[str, Any] | None) -> str:
+    lr = agg.get("learning_rates") if agg else None
+    return f"{lr['generator']:g} / {lr['critic']:g}" if lr else "-"
+
+
 def table_rows(models: list[str], results: dict[str, dict[str, Any]]) -> list[list[str]]:
     rows = []
     for m in models:
-        r = results.get(m)
-        cells = [f"{r['metrics'][k]:.3f}" if r and k in r["metrics"] else "n/a" for k, _ in COLUMNS]
-        rows.append([DISPLAY.get(m, m), *cells])
+        agg = results.get(m)
+        seeds = str(len(agg["seeds"])) if agg else "0"
+        rows.append([DISPLAY.get(m, m), *(_cell(agg, k) for k, _ in COLUMNS), seeds, _lr_cell(agg)])
     return rows
 
 
 def markdown_table(title: str, models: list[str], results: dict[str, dict[str, Any]]) -> str:
-    head = ["Model", *(h for _, h in COLUMNS)]
-    lines = [f"### {title}", "", "| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * len(COLUMNS)) + "|"]
+    head = ["Model", *(h for _, h in COLUMNS), "seeds", "lr G / C"]
+    lines = [f"### {title}", "", "| " + " | ".join(head) + " |",
+             "|" + "|".join(["---"] + ["---:"] * (len(COLUMNS) + 1) + ["---"]) + "|"]
     lines += ["| " + " | ".join(row) + " |" for row in table_rows(models, results)]
     return "\n".join(lines) + "\n"
 
@@ -241,16 +343,19 @@ def markdown_table(title: str, models: list[str], results: dict[str, dict[str, A
 def csv_table(models: list[str], results: dict[str, dict[str, Any]]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["model", "name", *(k for k, _ in COLUMNS), "generator_steps", "training_batches", "batch_size", "seed",
-                "train_samples", "test_samples", "config"])
+    cols = [x for k, _ in COLUMNS for x in (k, f"{k}_std")]
+    w.writerow(["model", "name", *cols, "seeds", "generator_lr", "critic_lr", "generator_steps", "training_batches",
+                "batch_size", "train_samples", "test_samples", "config"])
     for m in models:
         r = results.get(m)
         if r is None:
             continue
         c = r["data_counts"]
-        w.writerow([m, DISPLAY.get(m, m), *(f"{r['metrics'][k]:.6g}" for k, _ in COLUMNS), r["generator_steps"],
-                    r["training_batches"], r["batch_size"], r["seed"], c.get("train", {}).get("samples", 0),
-                    c.get("test", {}).get("samples", 0), r["config"]])
+        lr = r.get("learning_rates") or {}
+        vals = [f"{r[part].get(k, math.nan):.6g}" for k, _ in COLUMNS for part in ("metrics", "metrics_std")]
+        w.writerow([m, DISPLAY.get(m, m), *vals, " ".join(map(str, r["seeds"])), lr.get("generator", ""),
+                    lr.get("critic", ""), r["generator_steps"], r["training_batches"], r["batch_size"],
+                    c.get("train", {}).get("samples", 0), c.get("test", {}).get("samples", 0), r["config"]])
     return buf.getvalue()
 
 
@@ -263,14 +368,17 @@ def model_overrides(record: dict[str, Any]) -> str:
 
 
 def budget_line(results: dict[str, dict[str, Any]]) -> str:
-    r = results.get("scgan") or next(iter(results.values()))
+    trained = [x for x in results.values() if x["task"] == "TrajectoryGAN"]
+    r = results.get("scgan") or (trained or list(results.values()))[0]
     c = r["data_counts"]
     counts = ", ".join(f"{k} {c[k]['scenes']} scenes / {c[k]['samples']} samples" for k in ("train", "val", "test") if k in c)
-    gan = r if r["task"] == "TrajectoryGAN" else next((x for x in results.values() if x["task"] == "TrajectoryGAN"), r)
+    gan = r if r["task"] == "TrajectoryGAN" else (trained or [r])[0]
     return (f"Budget: {gan['generator_steps']} generator steps ({gan['training_batches']} training batches) per GAN, "
-            f"the same number of batches for Social-LSTM; batch {r['batch_size']}; seed {r['seed']}. "
-            f"Data `{r['data_root']}`: {counts}. Metrics on the test split, 20 samples per actor. "
-            f"Per-run records (exact command, counts, times): `runs/<model>.json`.\n\n"
+            f"the same number of batches for Social-LSTM; batch {r['batch_size']}. Mean over the seeds "
+            f"(± sample standard deviation where there are several). "
+            f"Data `{r['data_root']}`: {counts}. Metrics on the test split, 20 samples per actor; learning rates "
+            f"picked on the validation split. Per-run records (exact command, counts, times, val and test metrics): "
+            f"`runs/<model>.seed<S>.json`, the search trials `runs/search/`.\n\n"
             f"Overrides of the {gan['model']} config besides the budget: `{model_overrides(gan)}`.")
 
 
@@ -285,6 +393,15 @@ def write_tables(out: Path, results: dict[str, dict[str, Any]], tables: list[str
     atomic_write_text(out / "tables.md", "\n".join(parts))
 
 
+def collect(out: Path) -> dict[str, dict[str, Any]]:
+    """Every finished run under ``out/runs`` (this invocation's and earlier ones), aggregated per model."""
+    by_model: dict[str, list[dict[str, Any]]] = {}
+    for f in sorted((out / "runs").glob("*.seed*.json")):
+        rec = json.loads(f.read_text())
+        by_model.setdefault(rec["model"], []).append(rec)
+    return {m: aggregate(recs) for m, recs in by_model.items()}
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data-config", type=Path, required=True, help="configs/data/<x>.yaml, merged after the model config")
@@ -292,37 +409,53 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--name", required=True, help="results go to <out>/<name>/")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     p.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "scgan_zoo_paper_tables",
-                   help="checkpoints (reused when a run's result JSON is missing)")
+                   help="checkpoints (a run resumes from its last one; one with its final checkpoint is only evaluated)")
     p.add_argument("--tables", nargs="+", default=list(TABLES), choices=list(TABLES))
     p.add_argument("--models", nargs="+", default=None, help="only these configs (default: every model of --tables)")
     p.add_argument("--steps", type=int, default=50000, help="generator steps per GAN")
+    p.add_argument("--seeds", type=int, default=1, help="seeds 0 .. N-1 for the --multi-seed models")
+    p.add_argument("--multi-seed", nargs="*", default=["scgan", "scgan_l2", "gan_concat_scene"])
+    p.add_argument("--lr-grid", type=parse_lr_pair, nargs="*", default=[],
+                   help="'G,C' learning-rate pairs (or one value for both) searched per GAN on the val split")
+    p.add_argument("--search-steps", type=int, default=None, help="generator steps of a search trial (default --steps)")
+    p.add_argument("--select-metric", default="l2_mean3_avg", help="validation metric the search minimises")
+    p.add_argument("--ckpt-every", type=int, default=250, help="generator steps between resumable checkpoints")
     p.add_argument("--n-critic-equivalent", type=int, default=3,
                    help="Social-LSTM optimizer steps per GAN generator step (the GAN configs' n_critic: equal batches)")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--eval-batch-size", type=int, default=None)
     p.add_argument("--raster", type=float, nargs=5, metavar=("H", "W", "RES", "ORIGIN_ROW", "ORIGIN_COL"),
-                   help="SC-GAN critic raster geometry (must match the data)")
+                   help="raster geometry of the SC-GAN and baseline critics (must match the data)")
     p.add_argument("--cpu-networks", action="store_true", help="small generator/critic networks (CPU budgets)")
-    p.add_argument("--gan-lr", type=float, default=None, help="Adam learning rate of both GAN optimizers")
+    p.add_argument("--gan-lr", type=float, default=None,
+                   help="Adam learning rate of both GAN optimizers (without --lr-grid)")
     p.add_argument("--gan-betas", type=float, nargs=2, default=None)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--in-memory", action="store_true", help="keep the training split in memory (small datasets)")
     p.add_argument("--num-workers", type=int, default=0)
     p.add_argument("--shuffle-buffer", type=int, default=500)
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--accelerator", default="cpu")
     opts = p.parse_args(argv)
+    opts.search_steps = opts.search_steps or opts.steps
     if not (opts.data_root / "manifest.json").is_file():
         p.error(f"--data-root {opts.data_root}: no manifest.json (write it with `python -m scgan_zoo data ...`)")
     configs = opts.models or list(dict.fromkeys(m for t in opts.tables for m in TABLES[t][1]))
     out = opts.out / opts.name
-    results: dict[str, dict[str, Any]] = {}
     for config in configs:
-        results[config] = run_one(config, opts, out / "runs" / f"{config}.json")
-    for f in sorted((out / "runs").glob("*.json")):  # tables also show earlier runs (e.g. other --models)
-        results.setdefault(f.stem, json.loads(f.read_text()))
+        gan = load_config(REPO / "configs" / "models" / f"{config}.yaml")["model"]["class_path"].endswith("TrajectoryGAN")
+        lrs = (opts.gan_lr, opts.gan_lr) if (gan and opts.gan_lr is not None) else None
+        if gan and opts.lr_grid:
+            search = search_learning_rates(config, opts, out)
+            atomic_write_text(out / "runs" / "search" / f"{config}.pick.json", json.dumps(search, indent=2) + "\n")
+            lrs = search["pick"]
+        seeds = range(opts.seeds) if config in opts.multi_seed else range(1)
+        for seed in seeds:
+            run_one(config, opts, out / "runs" / f"{config}.seed{seed}.json", seed, opts.steps, lrs)
+        write_tables(out, collect(out), opts.tables)  # after every model: a killed script leaves its tables
+    results = collect(out)
     write_tables(out, results, opts.tables)
-    summary = {m: {"fit_seconds": r["fit_seconds"], "generator_steps": r["generator_steps"], **{
-        k: round(r["metrics"][k], 4) for k, _ in COLUMNS}} for m, r in results.items()}
+    summary = {m: {"seeds": r["seeds"], "generator_steps": r["generator_steps"], **{
+        k: round(r["metrics"][k], 4) for k, _ in COLUMNS if k in r["metrics"]}} for m, r in results.items()}
     print(json.dumps({"out": str(out), "runs": summary}, indent=2))
     return summary
 

@@ -43,9 +43,12 @@ model:
         backbone: mobilenetv3_small_050
         generator_history_hidden: [64]
         generator_decoder_hidden: [128]
+        generator_output: cv_residual        # not in the paper: residual on constant velocity
+        generator_noise_injection: every_layer   # not in the paper: z at every decoder layer
         critic_base_channels: 16
         critic_num_blocks: 4
         critic_state_channels: 8
+        critic_head: full                # DCGAN: one conv over the whole last map
     generator_optimizer:
       class_path: torch.optim.Adam
       init_args:

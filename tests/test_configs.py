@@ -35,12 +35,15 @@ TINY_MODEL_ARGS: dict[str, dict[str, Any]] = {
                   resolution=TINY_RASTER.resolution, origin=list(TINY_RASTER.origin),
                   critic_backbone="mobilenetv3_small_050", critic_base_channels=4, critic_num_blocks=3,
                   critic_state_channels=4),
-    "BaselineGAN": dict(TINY_GENERATOR, critic_hidden=[16], critic_lstm_hidden=8, critic_head_hidden=[8],
+    "BaselineGAN": dict(TINY_GENERATOR, height=TINY_RASTER.height, width=TINY_RASTER.width,
+                        resolution=TINY_RASTER.resolution, origin=list(TINY_RASTER.origin), critic_hidden=[16], critic_lstm_hidden=8, critic_head_hidden=[8],
                         critic_scene_base_channels=4, critic_scene_num_blocks=3),
     "SocialGAN": dict(noise_dim=4, pool_mlp_dim=16, encoder_hidden_dim=8, decoder_hidden_dim=8, mlp_dim=16,
                       critic_hidden_dim=8, critic_mlp_dim=8),
     "SocialLSTM": dict(embedding_dim=8, hidden_dim=12, grid_size=4, neighborhood_size=16.0),
+    "ConstantVelocity": {},
 }
+UNTRAINED = {"constant_velocity"}  # evaluated only (ForecastEvaluation): no optimizer, nothing to fit
 # Configs that train a registered model with other task settings: config name -> registered model.
 TRAINING_VARIANTS = {"scgan_l2": "scgan"}
 CONFIG_NAMES = sorted([*list_models(), *TRAINING_VARIANTS])
@@ -127,6 +130,10 @@ def test_config_carries_the_paper_training_settings(name: str) -> None:
     cfg = load_yaml(config_path(name))
     task = cfg["model"]["init_args"]
     assert cfg["data"]["batch_size"] == 64
+    if name in UNTRAINED:
+        assert cfg["model"]["class_path"] == "scgan_zoo.tasks.ForecastEvaluation"
+        assert task["eval_samples"] == 20
+        return
     if name == "social_lstm":
         assert cfg["model"]["class_path"] == "scgan_zoo.tasks.SocialLSTMTask"
         assert task["optimizer"] == {"class_path": "torch.optim.RMSprop", "init_args": {"lr": 0.003}}
@@ -166,6 +173,12 @@ def test_config_fits_and_validates_on_tiny_data(name: str, tiny_dataset: Path, t
         "--data.batch_size", "4", "--data.num_workers", "0", "--data.shuffle_buffer", "8",
         "--model.init_args.eval_samples", "20",
     ])
+    if name in UNTRAINED:
+        with pytest.raises(RuntimeError, match="not trained"):
+            cli.trainer.fit(cli.model, datamodule=cli.datamodule)
+        (metrics,) = cli.trainer.validate(cli.model, datamodule=cli.datamodule)
+        assert all(torch.isfinite(torch.tensor(metrics[f"val/{key}"])) for key in paper_metrics())
+        return
     before = {k: v.clone() for k, v in cli.model.model.state_dict().items()}
     cli.trainer.fit(cli.model, datamodule=cli.datamodule)
     assert cli.trainer.global_step == 2

@@ -35,10 +35,16 @@ model:
       class_path: scgan_zoo.models.BaselineGAN
       init_args:
         critic_type: concat_scene
+        height: 300
+        width: 300
+        resolution: 0.2
+        origin: [50, 150]
         noise_dim: 32
         backbone: mobilenetv2_100
         generator_history_hidden: [64, 64]
         generator_decoder_hidden: [512, 256]
+        generator_output: cv_residual        # not in the paper: residual on constant velocity
+        generator_noise_injection: every_layer   # not in the paper: z at every decoder layer
         critic_hidden: [256, 256]
         critic_lstm_hidden: 128
         critic_head_hidden: [128]
@@ -46,6 +52,7 @@ model:
         critic_scene_base_channels: 16
         critic_scene_num_blocks: 5
         critic_norm: layer
+        critic_scene_head: full          # DCGAN: one conv over the whole last map
         raster_channels: 3
     generator_optimizer:
       class_path: torch.optim.Adam

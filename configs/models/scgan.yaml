@@ -41,6 +41,8 @@ model:
         backbone: mobilenetv2_100
         generator_history_hidden: [64, 64]
         generator_decoder_hidden: [512, 256]
+        generator_output: cv_residual        # not in the paper: residual on constant velocity
+        generator_noise_injection: every_layer   # not in the paper: z at every decoder layer
         critic_occupancy: per_step
         critic_use_scene: true
         critic_encoder: dcgan
@@ -49,6 +51,7 @@ model:
         critic_num_blocks: 5
         critic_norm: layer
         critic_state_channels: 16
+        critic_head: full                # DCGAN: one conv over the whole last map
         raster_channels: 3
     generator_optimizer:
       class_path: torch.optim.Adam

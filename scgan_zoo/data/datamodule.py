@@ -43,7 +43,7 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from scgan_zoo.data.schema import SEGMENT_COLUMNS, check_drivable_arrays
+from scgan_zoo.data.schema import KEYS, SEGMENT_COLUMNS, TRAINING_KEYS, check_drivable_arrays
 from scgan_zoo.data.shards import decode_sample, read_manifest, sample_name
 
 log = logging.getLogger(__name__)
@@ -55,14 +55,19 @@ ARRAY_KEYS = ("history", "history_valid", "future", "future_valid", "neighbors",
 
 
 def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
-    """Decoded samples -> batch dict (raster uint8 [B, 3, H, W], arrays stacked, lists for the rest)."""
+    """Decoded samples -> batch dict (raster uint8 [B, 3, H, W], arrays stacked, lists for the rest).
+
+    Samples decoded without the metric keys (`schema.TRAINING_KEYS`) give batches without the
+    drivable data.
+    """
     batch: dict[str, Any] = {
         "raster": torch.from_numpy(np.stack([s["raster"] for s in samples])).permute(0, 3, 1, 2).contiguous()
     }
     for k in ARRAY_KEYS:
         batch[k] = torch.from_numpy(np.stack([s[k] for s in samples]))
-    batch.update(collate_drivable(samples))
-    batch["drivable"] = [s["drivable"] for s in samples]
+    if "drivable_dist" in samples[0]:
+        batch.update(collate_drivable(samples))
+        batch["drivable"] = [s["drivable"] for s in samples]
     batch["meta"] = [s["meta"] for s in samples]
     return batch
 
@@ -101,7 +106,7 @@ def to_float_batch(batch: dict[str, Any]) -> dict[str, Any]:
     """uint8 raster -> float32 in [0, 1]; float16 distance field -> float32 (idempotent)."""
     if batch["raster"].dtype == torch.uint8:
         batch["raster"] = batch["raster"].float().div_(255.0)
-    if batch["drivable_dist"].dtype != torch.float32:
+    if "drivable_dist" in batch and batch["drivable_dist"].dtype != torch.float32:
         batch["drivable_dist"] = batch["drivable_dist"].float()
     return batch
 
@@ -130,6 +135,8 @@ class ShardStream(IterableDataset):
         seed: int = 0,
         strict: bool = False,
         num_workers: int = 0,
+        keys: tuple[str, ...] = KEYS,
+        in_memory: bool = False,
     ) -> None:
         if not urls:
             raise ValueError("ShardStream: no shard URLs given")
@@ -145,6 +152,10 @@ class ShardStream(IterableDataset):
         self.num_workers = num_workers  # only used to compute the evaluation length
         self.epoch, self.skip_batches = 0, 0
         self.skipped = 0
+        self.keys = tuple(keys)
+        self.in_memory = in_memory
+        self._raw_cache: dict[int, list[dict[str, Any]]] = {}
+        self._decoded_cache: dict[tuple[str, str], dict[str, Any]] = {}
 
     def __len__(self) -> int:
         if self.train:
@@ -189,9 +200,7 @@ class ShardStream(IterableDataset):
             elif self.train:  # by sample: every slot must walk the shards in the same order
                 random.Random(f"{self.seed}-{self.epoch}-pass{pass_index}").shuffle(mine)
             index = yielded = 0
-            for sample in wds.tariterators.tarfile_samples(
-                ({"url": self.urls[i]} for i in mine), handler=self._handle_read_error
-            ):
+            for sample in itertools.chain.from_iterable(self._shard_samples(i) for i in mine):
                 if by_shard or index % slots == slot:
                     yielded += 1
                     yield sample
@@ -200,6 +209,18 @@ class ShardStream(IterableDataset):
                 return
             if yielded == 0:
                 raise RuntimeError(f"no readable samples in shards {[self.urls[i] for i in mine]}")
+
+    def _shard_samples(self, i: int) -> Iterator[dict[str, Any]]:
+        """The raw samples of shard ``i`` (read once and kept with ``in_memory``)."""
+        if i in self._raw_cache:
+            return iter(self._raw_cache[i])
+        samples = wds.tariterators.tarfile_samples(iter([{"url": self.urls[i]}]), handler=self._handle_read_error)
+        if not self.in_memory:
+            return samples
+        kept = [k for k in self.keys] + ["__key__", "__url__"]
+        self._raw_cache[i] = [{k: s[k] for k in kept if k in s} | {k: s[k] for k in s if k not in KEYS}
+                              for s in samples]
+        return iter(self._raw_cache[i])
 
     def _handle_read_error(self, exn: Exception) -> bool:
         if self.strict:
@@ -222,8 +243,15 @@ class ShardStream(IterableDataset):
 
     def _decoded(self, raw: Iterator[dict[str, Any]]) -> Iterator[dict[str, Any]]:
         for r in raw:
+            cache_key = (str(r.get("__url__")), str(r.get("__key__")))
+            if cache_key in self._decoded_cache:
+                yield self._decoded_cache[cache_key]
+                continue
             try:
-                yield decode_sample(r)
+                sample = decode_sample(r, self.keys)
+                if self.in_memory:
+                    self._decoded_cache[cache_key] = sample
+                yield sample
             except ValueError as e:
                 if self.strict:
                     raise
@@ -316,6 +344,12 @@ class TrajectoryDataModule(L.LightningDataModule):
         predict_split: which split ``predict`` reads.
         synthetic: if ``root`` has no manifest, first write the built-in synthetic dataset there with
             these `scgan_zoo.data.build.SynthDatasetConfig` fields (``{"scenes": 40, "seed": 0}``).
+        train_metric_data: also decode the keys only the metrics read (`schema.METRIC_KEYS`: drivable
+            region, distance field, kink data) in training batches; off by default, since training never
+            reads them and decoding them is most of the reading time.
+        in_memory: keep the training split in memory after its first pass (read and decoded once, in the
+            main process: the training loader then uses no worker processes). For small datasets, where
+            a CPU run would otherwise re-read and re-decode every sample every epoch.
     """
 
     def __init__(
@@ -333,6 +367,8 @@ class TrajectoryDataModule(L.LightningDataModule):
         strict: bool = False,
         predict_split: str = "test",
         synthetic: dict[str, Any] | None = None,
+        train_metric_data: bool = False,
+        in_memory: bool = False,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -342,6 +378,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         self.num_workers, self.shuffle_buffer = num_workers, shuffle_buffer
         self.epoch_batches, self.seed, self.strict = epoch_batches, seed, strict
         self.predict_split, self.synthetic = predict_split, synthetic
+        self.train_metric_data, self.in_memory = train_metric_data, in_memory
         self.manifest: dict[str, Any] | None = None
         self._loaders: dict[str, ResumableLoader] = {}
 
@@ -401,15 +438,18 @@ class TrajectoryDataModule(L.LightningDataModule):
             shuffle_buffer=self.shuffle_buffer,
             seed=self.seed,
             strict=self.strict,
-            num_workers=self.num_workers,
+            num_workers=0 if (train and self.in_memory) else self.num_workers,
+            keys=KEYS if (self.train_metric_data or not train) else TRAINING_KEYS,
+            in_memory=train and self.in_memory,
         )
 
     def _loader(self, split: str, train: bool) -> ResumableLoader:
         # One loader object per split, so its position survives across epochs and checkpoints.
         key = f"{split}-{train}"
         if key not in self._loaders:
+            stream = self.make_stream(split, train)
             self._loaders[key] = ResumableLoader(
-                self.make_stream(split, train), num_workers=self.num_workers, pin_memory=torch.cuda.is_available()
+                stream, num_workers=stream.num_workers, pin_memory=torch.cuda.is_available()
             )
         return self._loaders[key]
 

@@ -73,6 +73,17 @@ KEYS = (
     "meta.json",
 )
 
+METRIC_KEYS = (
+    "drivable.wkb",
+    "drivable_dist.npy",
+    "drivable_kink_cells.npy",
+    "drivable_kink_segments.npy",
+    "drivable_segments.npy",
+)
+"""Keys only the off-road metrics read: training batches leave them undecoded (see `TRAINING_KEYS`)."""
+TRAINING_KEYS = tuple(k for k in KEYS if k not in METRIC_KEYS)
+"""Keys a training batch needs: the models' inputs, the ground truth and ``meta.json``."""
+
 META_FIELDS = (
     "source",  # "synthetic" | "av2" | ...
     "scene_id",

@@ -73,10 +73,14 @@ def sample_name(sample: Mapping[str, Any]) -> str:
     return f"{sample.get('__url__', '?')}:{sample.get('__key__', '?')}"
 
 
-def decode_sample(raw: dict[str, Any]) -> dict[str, Any]:
-    """WebDataset raw dict (bytes per key) -> arrays. Raises ``ValueError`` naming the sample and key."""
+def decode_sample(raw: dict[str, Any], keys: tuple[str, ...] = KEYS) -> dict[str, Any]:
+    """WebDataset raw dict (bytes per key) -> arrays. Raises ``ValueError`` naming the sample and key.
+
+    ``keys``: the keys to decode (all of the schema by default; `schema.TRAINING_KEYS` skips what only
+    the metrics read). Keys outside it are neither required nor decoded.
+    """
     name = sample_name(raw)
-    missing = [k for k in KEYS if k not in raw]
+    missing = [k for k in keys if k not in raw]
     if missing:
         raise ValueError(f"sample {name}: missing keys {missing}")
     out: dict[str, Any] = {"__key__": raw.get("__key__"), "__url__": raw.get("__url__")}
@@ -85,12 +89,14 @@ def decode_sample(raw: dict[str, Any]) -> dict[str, Any]:
         if img is None:
             raise ValueError("raster.png: not a decodable PNG")
         out["raster"] = img[..., ::-1]
-        for k in KEYS:
+        for k in keys:
             if k.endswith(".npy"):
                 out[k[:-4]] = np.load(io.BytesIO(raw[k]), allow_pickle=False)
-        out["drivable"] = bytes(raw["drivable.wkb"])
+        if "drivable.wkb" in keys:
+            out["drivable"] = bytes(raw["drivable.wkb"])
         out["meta"] = json.loads(raw["meta.json"])
-        check_drivable_arrays(out)
+        if "drivable_dist.npy" in keys:
+            check_drivable_arrays(out)
     except Exception as e:  # noqa: BLE001 - re-raised with the sample's name
         raise ValueError(f"sample {name}: {e}") from e
     return out

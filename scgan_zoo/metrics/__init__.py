@@ -1,6 +1,6 @@
 """Trajectory metrics of the SC-GAN paper as torchmetrics metrics (DDP-safe sum/count states).
 
-* `DisplacementError`: ADE / FDE, mean@K or min@K.
+* `DisplacementError`: ADE / FDE, mean@K or min@K; `SampleSpread`: the samples' diversity.
 * `OffRoadDistance` (ORD, m) and `OffRoadFalsePositive` (ORFP, %): against the drivable region,
   exact (shapely) or fast (distance-field lookup, default).
 * `paper_metrics()`: the paper's table columns as one `MetricCollection` fed ``(preds, batch)``.
@@ -9,7 +9,7 @@ The math lives in `scgan_zoo.metrics.functional`.
 """
 
 from scgan_zoo.metrics.collection import BatchMetric, paper_metrics
-from scgan_zoo.metrics.displacement import DisplacementError
+from scgan_zoo.metrics.displacement import DisplacementError, SampleSpread, sample_spread
 from scgan_zoo.metrics.functional import BoundaryRefinement, FieldLookup
 from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive, field_geometry_from_batch
 
@@ -21,5 +21,7 @@ __all__ = [
     "OffRoadDistance",
     "OffRoadFalsePositive",
     "field_geometry_from_batch",
+    "SampleSpread",
     "paper_metrics",
+    "sample_spread",
 ]

@@ -19,7 +19,7 @@ from torch import Tensor
 from torchmetrics import Metric, MetricCollection
 from torchmetrics.wrappers.abstract import WrapperMetric
 
-from scgan_zoo.metrics.displacement import DisplacementError
+from scgan_zoo.metrics.displacement import DisplacementError, SampleSpread
 from scgan_zoo.metrics.functional import FieldLookup, Path
 from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive
 
@@ -85,8 +85,9 @@ def paper_metrics(
 
     ``l2_*`` are displacement errors (``avg`` = ADE, ``final`` = FDE at 4 s), ``ord_*`` the
     off-road distance (m) and ``orfp_*`` the off-road false positives (%). ``mean3``/``min3`` use
-    the first 3 samples, ``min20`` the first 20. ``path``/``tolerance``/``lookup`` go to the
-    off-road metrics.
+    the first 3 samples, ``min20`` the first 20. ``spread20_final`` is the diversity of the 20
+    samples (`SampleSpread`: mean distance of the 4 s points to their mean, metres; not a paper
+    column). ``path``/``tolerance``/``lookup`` go to the off-road metrics.
     Compute groups are disabled: distinct columns may hold equal states after a batch (e.g. all
     zero off-road distances) and must still be updated separately.
     """
@@ -97,4 +98,5 @@ def paper_metrics(
         columns[f"orfp_mean3_{point}"] = BatchMetric(OffRoadFalsePositive(point, path, tolerance, lookup), 3)
         for k in (3, 20):
             columns[f"l2_min{k}_{point}"] = BatchMetric(DisplacementError(point, "min"), k)
+    columns["spread20_final"] = BatchMetric(SampleSpread(), 20)
     return MetricCollection(columns, compute_groups=False)

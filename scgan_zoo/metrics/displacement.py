@@ -70,3 +70,50 @@ class DisplacementError(Metric):
         """``update(preds, batch["future"], batch["future_valid"])``."""
         args, kwargs = self.batch_inputs(batch)
         self.update(preds, *args, **kwargs)
+
+
+def sample_spread(preds: Tensor) -> Tensor:
+    """Per-actor spread of the final points: mean distance of the K samples' last points to their mean.
+
+    ``preds [B, K, T, 2]`` -> ``[B]`` (metres). 0 for collapsed (identical) samples.
+
+    >>> preds = torch.zeros(1, 2, 8, 2)
+    >>> preds[0, 1, -1] = torch.tensor([2.0, 0.0])
+    >>> sample_spread(preds)
+    tensor([1.])
+    """
+    if preds.ndim != 4 or preds.shape[-1] != 2:
+        raise ValueError(f"preds must be [B, K, T, 2], got {tuple(preds.shape)}")
+    final = preds[:, :, -1]
+    return torch.linalg.vector_norm(final - final.mean(dim=1, keepdim=True), dim=-1).mean(dim=1)
+
+
+class SampleSpread(Metric):
+    """Diversity of the samples: the mean over actors of `sample_spread` (metres, the 4 s points).
+
+    A mode-collapsed generator scores ~0; it does not need the ground truth.
+    ``update(preds [B, K, T, 2])``; `batch_inputs` takes nothing from the batch.
+    """
+
+    is_differentiable = True
+    higher_is_better = True
+    full_state_update = False
+
+    total: Tensor
+    count: Tensor
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.add_state("total", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
+
+    def update(self, preds: Tensor) -> None:
+        spread = sample_spread(preds)
+        self.total += spread.sum().to(self.total)
+        self.count += spread.numel()
+
+    def compute(self) -> Tensor:
+        return _displacement_compute(self.total, self.count)
+
+    def batch_inputs(self, batch: Mapping[str, Any]) -> tuple[tuple[Any, ...], dict[str, Any]]:
+        return (), {}

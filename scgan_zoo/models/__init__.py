@@ -3,6 +3,7 @@
 Importing this package imports the model modules, which registers their zoo names.
 """
 
+from scgan_zoo.models.constant_velocity import ConstantVelocity
 from scgan_zoo.models.critics import SceneCompliantCritic, TrajectoryCritic
 from scgan_zoo.models.gan import SCGAN, BaselineGAN, GANModel
 from scgan_zoo.models.generator import TrajectoryGenerator
@@ -12,6 +13,7 @@ from scgan_zoo.models.social import SocialGAN, SocialGANCritic, SocialGANGenerat
 
 __all__ = [
     "SCGAN",
+    "ConstantVelocity",
     "BaselineGAN",
     "GANModel",
     "SceneCompliantCritic",

@@ -7,7 +7,11 @@
   per-sample WGAN gradient penalty.
 * `DCGANEncoder`: the fully convolutional DCGAN-style stack (4x4 convs with stride 2, LeakyReLU 0.2,
   channels doubling per block).
-* `history_features`: the flattened past-state vector (invalid steps zeroed, plus validity flags).
+* `history_features`: the flattened past-state vector, each entry divided by its fixed scale in
+  `STATE_SCALES` (so every model sees O(1) inputs whatever the units), invalid steps zeroed, plus
+  validity flags.
+* `FullMapHead` and `receptive_field`: a DCGAN discriminator's last layer (one convolution over the
+  whole final feature map) and the receptive field of a convolution chain, in input pixels.
 """
 
 from __future__ import annotations
@@ -23,12 +27,21 @@ from torch.nn import functional as F
 
 Norm2d = Literal["none", "layer", "instance"]
 
+STATE_SCALES: tuple[float, ...] = (10.0, 10.0, 10.0, 3.0, 1.0, 0.5)
+"""Fixed input scales of the state entries ``[x, y, v, a, heading, heading_rate]``: 10 m, 10 m,
+10 m/s, 3 m/s^2, 1 rad, 0.5 rad/s (typical magnitudes of urban vehicle motion over 0.4 s of history).
+Every zoo network divides states by these before its first layer, and trajectory coordinates by
+``POSITION_SCALE``, so that raw units (speeds of ~10 m/s next to image features of ~0.1) never set a
+network's sensitivity. Fixed rather than fitted, so a checkpoint means the same on every dataset."""
+POSITION_SCALE: float = STATE_SCALES[0]
+
 
 def history_features(history: torch.Tensor, history_valid: torch.Tensor) -> torch.Tensor:
-    """Past states ``[B, S, D]`` and flags ``[B, S]`` -> ``[B, S * D + S]``.
+    """Past states ``[B, S, D]`` and flags ``[B, S]`` -> ``[B, S * D + S]``, scaled by `STATE_SCALES`.
 
     Invalid steps are zeroed so padding values never reach a model; the flags tell a zeroed
-    observation from a real one at the origin.
+    observation from a real one at the origin. States with ``D != len(STATE_SCALES)`` entries are
+    scaled by ``POSITION_SCALE`` throughout.
     """
     if history.dim() != 3 or history_valid.shape != history.shape[:2]:
         raise ValueError(
@@ -36,7 +49,15 @@ def history_features(history: torch.Tensor, history_valid: torch.Tensor) -> torc
             f"{tuple(history.shape)} and {tuple(history_valid.shape)}"
         )
     valid = history_valid.to(history.dtype)
-    return torch.cat(((history * valid[..., None]).flatten(1), valid), dim=1)
+    return torch.cat(((scale_states(history) * valid[..., None]).flatten(1), valid), dim=1)
+
+
+def scale_states(states: torch.Tensor) -> torch.Tensor:
+    """``states [..., D]`` divided by `STATE_SCALES` (``POSITION_SCALE`` if ``D`` is not 6)."""
+    D = states.shape[-1]
+    if D != len(STATE_SCALES):
+        return states / POSITION_SCALE
+    return states / states.new_tensor(STATE_SCALES)
 
 
 def history_feature_dim(history_steps: int, state_dim: int) -> int:
@@ -179,8 +200,63 @@ class DCGANEncoder(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.blocks(x)
 
+    def output_size(self, size: tuple[int, int]) -> tuple[int, int]:
+        """``(h, w)`` of the last feature map for an input of ``size`` = ``(H, W)``."""
+        h, w = size
+        for m in self.blocks:
+            if isinstance(m, nn.Conv2d):
+                h = conv_output_size(h, m.kernel_size[0], m.stride[0], m.padding[0])
+                w = conv_output_size(w, m.kernel_size[1], m.stride[1], m.padding[1])
+        return h, w
+
     def pooled(self, x: torch.Tensor) -> torch.Tensor:
         return self.blocks(x).mean(dim=(2, 3))
+
+
+class FullMapHead(nn.Module):
+    """The last layer of a DCGAN discriminator: one convolution whose kernel is the whole feature map.
+
+    ``[B, C, h, w] -> [B, out_features]``. Unlike global average pooling, every output sees every
+    position of the map (and so the whole input image): a critic can relate a point 30 m ahead to
+    the lane the actor is in. ``map_size`` is the ``(h, w)`` the stack before it produces.
+    """
+
+    def __init__(self, channels: int, map_size: tuple[int, int], out_features: int) -> None:
+        super().__init__()
+        h, w = (int(v) for v in map_size)
+        if h < 1 or w < 1:
+            raise ValueError(f"FullMapHead: the feature map is empty ({h} x {w}); the input raster is too small")
+        self.map_size = (h, w)
+        self.conv = nn.Conv2d(channels, out_features, kernel_size=(h, w))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if tuple(x.shape[2:]) != self.map_size:
+            raise ValueError(f"FullMapHead: expected a {self.map_size} feature map, got {tuple(x.shape[2:])}")
+        return self.conv(x).flatten(1)
+
+
+def conv_output_size(size: int, kernel: int, stride: int, padding: int, dilation: int = 1) -> int:
+    """Output length of a convolution along one axis (PyTorch's formula)."""
+    return (size + 2 * padding - dilation * (kernel - 1) - 1) // stride + 1
+
+
+def receptive_field(*modules: nn.Module) -> tuple[int, int]:
+    """Theoretical receptive field ``(rows, cols)`` in input pixels of the last layer of a conv chain.
+
+    Walks every ``nn.Conv2d`` of ``modules`` in registration order (the order of a sequential stack,
+    such as the DCGAN encoders and timm's MobileNets, whose residual branches add no convolution) with
+    ``r += (k - 1) * dilation * j`` and ``j *= stride``, ``j`` the accumulated stride. Pooling
+    layers are not counted, so use it on chains without them. A network with parallel conv branches
+    would be over-estimated.
+    """
+    r, j = [1, 1], [1, 1]
+    for module in modules:
+        for m in module.modules():
+            if isinstance(m, nn.Conv2d):
+                for a in (0, 1):
+                    r[a] += (m.kernel_size[a] - 1) * m.dilation[a] * j[a]
+                    j[a] *= m.stride[a]
+    return r[0], r[1]
 
 
 def mlp(in_features: int, hidden: Sequence[int], out_features: int | None = None) -> nn.Sequential:

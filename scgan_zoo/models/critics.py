@@ -23,14 +23,28 @@ from torch import nn
 from scgan_zoo.data.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.models.backbones import (
+    POSITION_SCALE,
     DCGANEncoder,
+    FullMapHead,
     Norm2d,
     TimmEncoder,
     history_feature_dim,
     history_features,
     mlp,
+    receptive_field,
+    scale_states,
 )
 from scgan_zoo.models.rasterizer import TrajectoryRasterizer
+
+Head = Literal["full", "pool"]
+
+
+def _map_size(net: nn.Module, in_chans: int, hw: tuple[int, int]) -> tuple[int, int]:
+    """``(h, w)`` of the feature map ``net`` makes of a ``[1, in_chans, *hw]`` input (one dry run)."""
+    with torch.no_grad():
+        out = net(torch.zeros(1, in_chans, *hw))
+    out = out[-1] if isinstance(out, (list, tuple)) else out
+    return int(out.shape[-2]), int(out.shape[-1])
 
 
 def _check_traj(name: str, traj: torch.Tensor, batch: dict[str, Any], future_steps: int) -> None:
@@ -69,8 +83,16 @@ class SceneCompliantCritic(nn.Module):
     ``base_channels * 2**i``; blocks after the first normalized by ``norm``: ``"layer"`` =
     GroupNorm(1, C), ``"instance"``, or ``"none"``). ``"mobilenet"``: the timm backbone
     ``backbone`` with ``in_chans`` = input stack + ``state_channels``, every BatchNorm replaced by
-    GroupNorm(1, C) and hard activations made twice differentiable. Either is globally average
-    pooled and a linear layer gives the score.
+    GroupNorm(1, C) and hard activations made twice differentiable. ``head="full"`` (default, as a
+    DCGAN discriminator) scores the last feature map with one convolution over the whole of it, so the
+    score can relate every part of the raster to every other (`receptive_field` covers the raster);
+    ``head="pool"`` averages the map globally and applies a linear layer (each pooled feature then sees
+    only its own receptive field: ~94 px = 19 m for five DCGAN blocks at 0.2 m/px).
+
+    Input scales: the past states are divided by `STATE_SCALES` before the embedding, and the stem's
+    features are normalized per sample (GroupNorm(1, C)) before the state channels join, so neither the
+    state units nor the raster's contrast decide how much the trajectory's channels count in the
+    normalization that follows.
 
     ``geometry`` is the scene raster's `RasterGeometry` (default: the paper's 300 x 300 at 0.2 m/px,
     origin (50, 150)); ``sigma`` the Gaussian's standard deviation in metres.
@@ -92,11 +114,14 @@ class SceneCompliantCritic(nn.Module):
         backbone: str = "mobilenetv2_100",
         backbone_kwargs: dict[str, Any] | None = None,
         raster_channels: int = 3,
+        head: Head = "full",
         future_steps: int = FUTURE_STEPS,
         history_steps: int = HISTORY_STEPS,
         state_dim: int = STATE_DIM,
     ) -> None:
         super().__init__()
+        if head not in ("full", "pool"):
+            raise ValueError(f"SceneCompliantCritic: head must be 'full' or 'pool', got {head!r}")
         if occupancy not in ("per_step", "max"):
             raise ValueError(f"SceneCompliantCritic: occupancy must be 'per_step' or 'max', got {occupancy!r}")
         if encoder not in ("dcgan", "mobilenet"):
@@ -117,17 +142,29 @@ class SceneCompliantCritic(nn.Module):
         self.state_embed = nn.Linear(history_feature_dim(history_steps, state_dim), state_channels)
         in_chans = (raster_channels if use_scene else 0) + (future_steps if occupancy == "per_step" else 1)
         self.in_chans = in_chans
+        hw = (geometry.height, geometry.width)
         if encoder == "dcgan":
             self.stem = DCGANEncoder(in_chans, base_channels, num_blocks=1)
+            self.stem_norm = nn.GroupNorm(1, base_channels)
             self.body = DCGANEncoder(base_channels + state_channels, base_channels * 2, num_blocks - 1, norm, norm_first=True)
             out = self.body.out_channels
+            map_size = self.body.output_size(self.stem.output_size(hw))
         else:
             self.stem = None
+            self.stem_norm = None
             self.body = TimmEncoder(
                 backbone, in_chans + state_channels, norm="layer", timm_kwargs=backbone_kwargs, double_backward=True
             )
             out = self.body.out_features
-        self.head = nn.Linear(out, 1)
+            map_size = _map_size(self.body.body, in_chans + state_channels, hw)
+        self.head_type = head
+        self.head = FullMapHead(out, map_size, 1) if head == "full" else nn.Linear(out, 1)
+
+    def receptive_field(self) -> tuple[int, int]:
+        """Receptive field ``(rows, cols)`` in raster pixels of the score (see `receptive_field`);
+        with ``head="pool"`` that of each pooled feature."""
+        parts = [m for m in (self.stem, self.body) if m is not None]
+        return receptive_field(*parts, self.head)
 
     def input_stack(self, batch: dict[str, Any], traj: torch.Tensor) -> torch.Tensor:
         """The image the CNN sees before the states are fused: ``[B, in_chans, H, W]``."""
@@ -147,12 +184,12 @@ class SceneCompliantCritic(nn.Module):
         x = self.input_stack(batch, traj)
         states = self.state_embed(history_features(batch["history"], batch["history_valid"]).to(x.dtype))
         if self.stem is not None:
-            x = self.stem(x)
+            x = self.stem_norm(self.stem(x))
         x = torch.cat((x, states[:, :, None, None].expand(-1, -1, *x.shape[2:])), dim=1)
-        feats = self.body(x)
-        if feats.dim() == 4:
+        feats = self.body(x) if self.stem is not None else self.body.body(x)[-1]
+        if self.head_type == "pool":
             feats = feats.mean(dim=(2, 3))
-        return self.head(feats).squeeze(1)
+        return self.head(feats).reshape(-1)
 
 
 class PlainLSTM(nn.Module):
@@ -201,7 +238,12 @@ class TrajectoryCritic(nn.Module):
     ``scene_encoder="dcgan"`` is a `DCGANEncoder` (``scene_base_channels``, ``scene_num_blocks``,
     ``norm``), any other value a timm backbone by name with BatchNorm replaced by GroupNorm(1, C)
     (and hard activations made twice differentiable);
-    globally average pooled either way.
+    reduced to a vector by a `FullMapHead` over the whole last feature map (``scene_head="full"``,
+    default; LeakyReLU after it) or by global average pooling (``"pool"``). ``geometry`` is the raster's
+    (default: the paper's); only its size is used.
+
+    Trajectory coordinates are divided by ``POSITION_SCALE`` and past states by `STATE_SCALES`, the
+    same input scales as every zoo network.
 
     A head MLP (``head_hidden``, LeakyReLU 0.2, no normalization) maps the concatenation to the
     score. ``forward(batch, traj [B, T, 2]) -> [B]``.
@@ -220,11 +262,17 @@ class TrajectoryCritic(nn.Module):
         norm: Norm2d = "layer",
         scene_backbone_kwargs: dict[str, Any] | None = None,
         raster_channels: int = 3,
+        geometry: RasterGeometry | None = None,
+        scene_head: Head = "full",
         future_steps: int = FUTURE_STEPS,
         history_steps: int = HISTORY_STEPS,
         state_dim: int = STATE_DIM,
     ) -> None:
         super().__init__()
+        if scene_head not in ("full", "pool"):
+            raise ValueError(f"TrajectoryCritic: scene_head must be 'full' or 'pool', got {scene_head!r}")
+        self.geometry = RasterGeometry() if geometry is None else geometry
+        self.scene_head_type = scene_head
         if trajectory_encoder not in ("mlp", "lstm"):
             raise ValueError(f"TrajectoryCritic: trajectory_encoder must be 'mlp' or 'lstm', got {trajectory_encoder!r}")
         self.trajectory_encoder = trajectory_encoder
@@ -241,23 +289,44 @@ class TrajectoryCritic(nn.Module):
             self.encoder = PlainLSTM(state_dim + 2, lstm_hidden)
             embed = lstm_hidden
         self.scene_net: nn.Module | None = None
+        self.scene_head: nn.Module | None = None
         if use_scene:
+            hw = (self.geometry.height, self.geometry.width)
             if scene_encoder == "dcgan":
                 self.scene_net = DCGANEncoder(raster_channels, scene_base_channels, scene_num_blocks, norm)
-                embed += self.scene_net.out_channels
+                scene_dim = self.scene_net.out_channels
+                map_size = self.scene_net.output_size(hw)
             else:
                 self.scene_net = TimmEncoder(
                     scene_encoder, raster_channels, norm="layer", timm_kwargs=scene_backbone_kwargs, double_backward=True
                 )
-                embed += self.scene_net.out_features
+                scene_dim = self.scene_net.out_features
+                map_size = _map_size(self.scene_net.body, raster_channels, hw)
+            if scene_head == "full":
+                self.scene_head = nn.Sequential(FullMapHead(scene_dim, map_size, scene_dim), nn.LeakyReLU(0.2))
+            embed += scene_dim
         self.head = mlp(embed, head_hidden, 1)
+
+    def scene_receptive_field(self) -> tuple[int, int] | None:
+        """Receptive field ``(rows, cols)`` in raster pixels of the scene vector (None without a scene)."""
+        if self.scene_net is None:
+            return None
+        return receptive_field(*[m for m in (self.scene_net, self.scene_head) if m is not None])
+
+    def scene_features(self, raster: torch.Tensor) -> torch.Tensor:
+        """``raster [B, C, H, W]`` -> the scene vector ``[B, scene_dim]``."""
+        if self.scene_head is None:
+            feats = self.scene_net(raster)
+            return feats.mean(dim=(2, 3)) if feats.dim() == 4 else feats
+        feats = self.scene_net(raster) if isinstance(self.scene_net, DCGANEncoder) else self.scene_net.body(raster)[-1]
+        return self.scene_head(feats)
 
     def _sequence(self, batch: dict[str, Any], traj: torch.Tensor) -> torch.Tensor:
         """Past + future as one sequence ``[B, S + T, state_dim + 2]`` for the LSTM."""
-        hist, hvalid = batch["history"].to(traj.dtype), batch["history_valid"].to(traj.dtype)
+        hist, hvalid = scale_states(batch["history"].to(traj.dtype)), batch["history_valid"].to(traj.dtype)
         B, T = traj.shape[:2]
         past = torch.cat((hist * hvalid[..., None], hvalid[..., None], torch.zeros_like(hvalid)[..., None]), dim=-1)
-        fut_state = torch.cat((traj, traj.new_zeros(B, T, self.state_dim - 2)), dim=-1)
+        fut_state = torch.cat((traj / POSITION_SCALE, traj.new_zeros(B, T, self.state_dim - 2)), dim=-1)
         future = torch.cat((fut_state, traj.new_ones(B, T, 2)), dim=-1)
         return torch.cat((past, future), dim=1)
 
@@ -266,14 +335,13 @@ class TrajectoryCritic(nn.Module):
         _check_traj(type(self).__name__, traj, batch, self.future_steps)
         if self.trajectory_encoder == "mlp":
             hist = history_features(batch["history"], batch["history_valid"]).to(traj.dtype)
-            feats = self.encoder(torch.cat((hist, traj.flatten(1)), dim=1))
+            feats = self.encoder(torch.cat((hist, traj.flatten(1) / POSITION_SCALE), dim=1))
         else:
             _, (feats, _) = self.encoder(self._sequence(batch, traj))
         if self.scene_net is not None:
             raster = batch["raster"]
-            _check_raster(type(self).__name__, raster, traj.shape[0], self.raster_channels, None)
-            scene = self.scene_net(raster.to(traj.dtype))
-            if scene.dim() == 4:
-                scene = scene.mean(dim=(2, 3))
+            _check_raster(type(self).__name__, raster, traj.shape[0], self.raster_channels,
+                          (self.geometry.height, self.geometry.width))
+            scene = self.scene_features(raster.to(traj.dtype))
             feats = torch.cat((feats, scene), dim=1)
         return self.head(feats).squeeze(1)

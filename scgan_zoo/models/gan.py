@@ -30,7 +30,7 @@ from torch import nn
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.models.backbones import Norm2d
 from scgan_zoo.models.critics import SceneCompliantCritic, TrajectoryCritic
-from scgan_zoo.models.generator import TrajectoryGenerator
+from scgan_zoo.models.generator import NoiseInjection, OutputKind, TrajectoryGenerator
 from scgan_zoo.models.registry import register_model
 
 BaselineCriticType = Literal["no_scene", "concat_scene", "lstm_no_scene", "lstm_concat_scene"]
@@ -70,6 +70,8 @@ def _generator(
     history_hidden: tuple[int, ...],
     decoder_hidden: tuple[int, ...],
     raster_channels: int,
+    output: OutputKind,
+    noise_injection: NoiseInjection,
 ) -> TrajectoryGenerator:
     return TrajectoryGenerator(
         backbone=backbone,
@@ -77,6 +79,8 @@ def _generator(
         history_hidden=history_hidden,
         decoder_hidden=decoder_hidden,
         in_chans=raster_channels,
+        output=output,
+        noise_injection=noise_injection,
     )
 
 
@@ -90,11 +94,16 @@ class SCGAN(GANModel):
         noise_dim: generator noise size (0 = deterministic).
         backbone: generator's timm scene encoder.
         generator_history_hidden, generator_decoder_hidden: generator MLP sizes.
+        generator_output: ``"cv_residual"`` (default, not in the paper) or ``"absolute"``; see
+            `TrajectoryGenerator`.
+        generator_noise_injection: ``"every_layer"`` (default, not in the paper) or ``"input"``.
         critic_occupancy: ``"per_step"`` (T grids) or ``"max"`` (one max-aggregated grid).
         critic_use_scene: stack the scene raster with the occupancy grids.
         critic_encoder: ``"dcgan"`` stack or ``"mobilenet"`` (timm ``critic_backbone``).
         critic_base_channels, critic_num_blocks, critic_norm: DCGAN stack.
         critic_state_channels: channels of the tiled past-state embedding.
+        critic_head: ``"full"`` (a convolution over the whole last feature map, DCGAN's; default) or
+            ``"pool"`` (global average pooling + linear).
         raster_channels: scene raster channels.
     """
 
@@ -109,6 +118,8 @@ class SCGAN(GANModel):
         backbone: str = "mobilenetv2_100",
         generator_history_hidden: tuple[int, ...] = (64, 64),
         generator_decoder_hidden: tuple[int, ...] = (512, 256),
+        generator_output: OutputKind = "cv_residual",
+        generator_noise_injection: NoiseInjection = "every_layer",
         critic_occupancy: Literal["per_step", "max"] = "per_step",
         critic_use_scene: bool = True,
         critic_encoder: Literal["dcgan", "mobilenet"] = "dcgan",
@@ -117,11 +128,13 @@ class SCGAN(GANModel):
         critic_num_blocks: int = 5,
         critic_norm: Norm2d = "layer",
         critic_state_channels: int = 16,
+        critic_head: Literal["full", "pool"] = "full",
         raster_channels: int = 3,
     ) -> None:
         geometry = RasterGeometry(height, width, resolution, tuple(origin))
         super().__init__(
-            generator=_generator(noise_dim, backbone, generator_history_hidden, generator_decoder_hidden, raster_channels),
+            generator=_generator(noise_dim, backbone, generator_history_hidden, generator_decoder_hidden, raster_channels,
+                                 generator_output, generator_noise_injection),
             critic=SceneCompliantCritic(
                 geometry=geometry,
                 sigma=sigma,
@@ -134,6 +147,7 @@ class SCGAN(GANModel):
                 state_channels=critic_state_channels,
                 backbone=critic_backbone,
                 raster_channels=raster_channels,
+                head=critic_head,
             ),
         )
         self.geometry = geometry
@@ -145,22 +159,32 @@ class BaselineGAN(GANModel):
     Args:
         critic_type: ``"no_scene"`` (MLP), ``"concat_scene"`` (MLP + scene CNN vector),
             ``"lstm_no_scene"`` (LSTM), ``"lstm_concat_scene"`` (LSTM + scene CNN vector).
-        noise_dim, backbone, generator_history_hidden, generator_decoder_hidden: generator (as `SCGAN`).
+        height, width, resolution, origin: the scene raster's `RasterGeometry` (as `SCGAN`; the scene
+            CNN's full-map head is sized by it) — must match the data.
+        noise_dim, backbone, generator_history_hidden, generator_decoder_hidden, generator_output,
+            generator_noise_injection: generator (as `SCGAN`).
         critic_hidden: MLP trajectory-encoder sizes (``*_no_scene``/``concat_scene``).
         critic_lstm_hidden: LSTM hidden size (``lstm_*``).
         critic_head_hidden: hidden sizes of the scoring head.
         critic_scene_encoder: ``"dcgan"`` or a timm backbone name (``*concat_scene``).
         critic_scene_base_channels, critic_scene_num_blocks, critic_norm: the DCGAN scene encoder.
+        critic_scene_head: ``"full"`` (default) or ``"pool"``, as `SCGAN`'s ``critic_head``.
         raster_channels: scene raster channels.
     """
 
     def __init__(
         self,
         critic_type: BaselineCriticType = "no_scene",
+        height: int = 300,
+        width: int = 300,
+        resolution: float = 0.2,
+        origin: tuple[float, float] = (50.0, 150.0),
         noise_dim: int = 32,
         backbone: str = "mobilenetv2_100",
         generator_history_hidden: tuple[int, ...] = (64, 64),
         generator_decoder_hidden: tuple[int, ...] = (512, 256),
+        generator_output: OutputKind = "cv_residual",
+        generator_noise_injection: NoiseInjection = "every_layer",
         critic_hidden: tuple[int, ...] = (256, 256),
         critic_lstm_hidden: int = 128,
         critic_head_hidden: tuple[int, ...] = (128,),
@@ -168,13 +192,16 @@ class BaselineGAN(GANModel):
         critic_scene_base_channels: int = 16,
         critic_scene_num_blocks: int = 5,
         critic_norm: Norm2d = "layer",
+        critic_scene_head: Literal["full", "pool"] = "full",
         raster_channels: int = 3,
     ) -> None:
         kinds = ("no_scene", "concat_scene", "lstm_no_scene", "lstm_concat_scene")
         if critic_type not in kinds:
             raise ValueError(f"BaselineGAN: critic_type must be one of {kinds}, got {critic_type!r}")
+        geometry = RasterGeometry(height, width, resolution, tuple(origin))
         super().__init__(
-            generator=_generator(noise_dim, backbone, generator_history_hidden, generator_decoder_hidden, raster_channels),
+            generator=_generator(noise_dim, backbone, generator_history_hidden, generator_decoder_hidden, raster_channels,
+                                 generator_output, generator_noise_injection),
             critic=TrajectoryCritic(
                 trajectory_encoder="lstm" if critic_type.startswith("lstm_") else "mlp",
                 use_scene=critic_type.endswith("concat_scene"),
@@ -186,9 +213,12 @@ class BaselineGAN(GANModel):
                 scene_num_blocks=critic_scene_num_blocks,
                 norm=critic_norm,
                 raster_channels=raster_channels,
+                geometry=geometry,
+                scene_head=critic_scene_head,
             ),
         )
         self.critic_type = critic_type
+        self.geometry = geometry
 
 
 # ---------------------------------------------------------------------- zoo names

@@ -1,9 +1,20 @@
 """The SC-GAN generator, shared by SC-GAN and all its GAN baselines (only the critic differs).
 
 scene raster --timm backbone--> global average pool --+
-past states (flattened, invalid zeroed, + flags) --MLP--+--> concat with z ~ N(0, I) --MLP--> T x 2
+past states (scaled, flattened, invalid zeroed, + flags) --MLP--+--> decoder MLP (z ~ N(0, I) joins
+                                                                    every layer) --> T x 2
 
-Outputs are future positions (x, y) in metres in the target's actor frame.
+Outputs are future positions (x, y) in metres in the target's actor frame. Two choices that are not
+in the paper (both options, defaults stated):
+
+* ``output="cv_residual"`` (default): the decoder predicts a residual velocity ``r_t`` (m/s) on top of the
+  constant-velocity extrapolation of the current state, ``p_t = cv_t + t * r_t``. At initialization the
+  samples then lie around plausible motion instead of within ~0.1 m of the actor, so no critic has to
+  pull them 20-40 m out first (the SC critic's gradient reaches only ~3 sigma from a point).
+  ``"absolute"`` is the paper's direct regression of the positions.
+* ``noise_injection="every_layer"`` (default): z is concatenated to the input of every decoder layer, not
+  only the first, so the noise cannot be washed out by the layers that follow (StyleGAN-style injection,
+  against mode collapse); ``"input"`` is the paper's single concatenation.
 """
 
 from __future__ import annotations
@@ -16,6 +27,40 @@ from torch import nn
 
 from scgan_zoo.data.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 from scgan_zoo.models.backbones import TimmEncoder, history_feature_dim, history_features, mlp
+from scgan_zoo.models.constant_velocity import FUTURE_DT, extrapolate, future_times
+
+OutputKind = Literal["cv_residual", "absolute"]
+NoiseInjection = Literal["every_layer", "input"]
+
+
+class NoiseDecoder(nn.Module):
+    """MLP ``(embedding [N, E], z [N, Z]) -> [N, out]`` with z joining the input of every layer (or the first).
+
+    LeakyReLU(0.2) between layers, no normalization, like `scgan_zoo.models.backbones.mlp`.
+    """
+
+    def __init__(self, in_features: int, noise_dim: int, hidden: Sequence[int], out_features: int,
+                 injection: NoiseInjection = "every_layer") -> None:
+        super().__init__()
+        if injection not in ("every_layer", "input"):
+            raise ValueError(f"NoiseDecoder: injection must be 'every_layer' or 'input', got {injection!r}")
+        self.injection = injection
+        self.layers = nn.ModuleList()
+        d = in_features
+        for i, h in enumerate([*hidden, out_features]):
+            z = noise_dim if (i == 0 or injection == "every_layer") else 0
+            self.layers.append(nn.Linear(d + z, h))
+            d = h
+        self.act = nn.LeakyReLU(0.2)
+
+    def forward(self, x: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        for i, layer in enumerate(self.layers):
+            if i == 0 or self.injection == "every_layer":
+                x = torch.cat((x, z), dim=-1)
+            x = layer(x)
+            if i < len(self.layers) - 1:
+                x = self.act(x)
+        return x
 
 
 class TrajectoryGenerator(nn.Module):
@@ -31,6 +76,10 @@ class TrajectoryGenerator(nn.Module):
         in_chans: raster channels.
         backbone_norm: ``"batch"`` (timm default) or ``"layer"`` (see `TimmEncoder`).
         backbone_kwargs: extra ``timm.create_model`` arguments.
+        output: ``"cv_residual"`` (positions = constant-velocity extrapolation + t * residual velocity)
+            or ``"absolute"`` (the paper's direct positions); see the module docstring.
+        noise_injection: ``"every_layer"`` or ``"input"`` (the paper's); see the module docstring.
+        future_dt: seconds between future points (the first one is ``future_dt`` after now).
         future_steps, history_steps, state_dim: trajectory layout (schema defaults 8, 5, 6).
     """
 
@@ -44,6 +93,9 @@ class TrajectoryGenerator(nn.Module):
         in_chans: int = 3,
         backbone_norm: Literal["batch", "layer"] = "batch",
         backbone_kwargs: dict[str, Any] | None = None,
+        output: OutputKind = "cv_residual",
+        noise_injection: NoiseInjection = "every_layer",
+        future_dt: float = FUTURE_DT,
         future_steps: int = FUTURE_STEPS,
         history_steps: int = HISTORY_STEPS,
         state_dim: int = STATE_DIM,
@@ -53,6 +105,9 @@ class TrajectoryGenerator(nn.Module):
             raise ValueError(f"TrajectoryGenerator: noise_dim must be >= 0, got {noise_dim}")
         if not history_hidden:
             raise ValueError("TrajectoryGenerator: history_hidden needs at least one size")
+        if output not in ("cv_residual", "absolute"):
+            raise ValueError(f"TrajectoryGenerator: output must be 'cv_residual' or 'absolute', got {output!r}")
+        self.output = output
         self.noise_dim = noise_dim
         self.future_steps = future_steps
         self.history_steps = history_steps
@@ -66,7 +121,8 @@ class TrajectoryGenerator(nn.Module):
         self.history_encoder = mlp(history_feature_dim(history_steps, state_dim), history_hidden)
         embed_dim = history_hidden[-1] + (self.scene_encoder.out_features if self.scene_encoder else 0)
         self.embed_dim = embed_dim
-        self.decoder = mlp(embed_dim + noise_dim, decoder_hidden, future_steps * 2)
+        self.decoder = NoiseDecoder(embed_dim, noise_dim, decoder_hidden, future_steps * 2, noise_injection)
+        self.register_buffer("times", future_times(future_steps, future_dt), persistent=False)
 
     def encode(self, batch: dict[str, Any]) -> torch.Tensor:
         """The noise-free conditioning embedding ``[B, embed_dim]`` (scene features, past-state embedding)."""
@@ -78,11 +134,22 @@ class TrajectoryGenerator(nn.Module):
             raise ValueError(f"batch['raster'] must be [B, C, H, W] with B={hist.shape[0]}, got {tuple(raster.shape)}")
         return torch.cat((self.scene_encoder(raster), hist), dim=1)
 
-    def decode(self, embedding: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        """``embedding [B, E]`` and ``noise [B, K, noise_dim]`` -> trajectories ``[B, K, T, 2]``."""
+    def decode(self, embedding: torch.Tensor, noise: torch.Tensor, prior: torch.Tensor | None = None) -> torch.Tensor:
+        """``embedding [B, E]``, ``noise [B, K, noise_dim]`` (and for ``cv_residual`` the constant-velocity
+        ``prior [B, T, 2]``) -> trajectories ``[B, K, T, 2]``."""
         B, K = noise.shape[:2]
-        x = torch.cat((embedding[:, None].expand(B, K, -1), noise), dim=-1)
-        return self.decoder(x).view(B, K, self.future_steps, 2)
+        out = self.decoder(embedding[:, None].expand(B, K, -1), noise).view(B, K, self.future_steps, 2)
+        if self.output == "absolute":
+            return out
+        if prior is None:
+            raise ValueError("TrajectoryGenerator.decode: output='cv_residual' needs the constant-velocity prior")
+        return prior[:, None] + self.times.to(out.dtype)[None, None, :, None] * out
+
+    def prior(self, batch: dict[str, Any]) -> torch.Tensor | None:
+        """The constant-velocity extrapolation ``[B, T, 2]`` the residual is added to (None for ``absolute``)."""
+        if self.output == "absolute":
+            return None
+        return extrapolate(batch["history"], batch["history_valid"], self.times)
 
     def forward(self, batch: dict[str, Any], num_samples: int = 1, noise: torch.Tensor | None = None) -> torch.Tensor:
         """``K`` trajectories per actor ``[B, K, T, 2]`` (actor frame, metres).
@@ -105,7 +172,8 @@ class TrajectoryGenerator(nn.Module):
             if num_samples not in (1, noise.shape[1]):
                 raise ValueError(f"TrajectoryGenerator: num_samples={num_samples} but noise has K={noise.shape[1]}")
             noise = noise.to(dtype=emb.dtype)
-        return self.decode(emb, noise)
+        prior = self.prior(batch)
+        return self.decode(emb, noise, None if prior is None else prior.to(emb.dtype))
 
     def sample(self, batch: dict[str, Any], num_samples: int = 1) -> torch.Tensor:
         """Same as `forward` with fresh noise: ``[B, num_samples, T, 2]``."""

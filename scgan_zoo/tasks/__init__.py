@@ -1,8 +1,9 @@
 """LightningModules (thin tasks over the plain ``nn.Module``s of `scgan_zoo.models`)."""
 
+from scgan_zoo.tasks.base import ForecastEvaluation, ForecastTask
 from scgan_zoo.tasks.gan import NonFiniteLossError, TrajectoryGAN
 from scgan_zoo.tasks.predict_writer import PredictionWriter, read_predictions
 from scgan_zoo.tasks.progress import GANProgressBar
 from scgan_zoo.tasks.social_lstm import SocialLSTMTask
 
-__all__ = ["GANProgressBar", "NonFiniteLossError", "PredictionWriter", "SocialLSTMTask", "TrajectoryGAN", "read_predictions"]
+__all__ = ["ForecastEvaluation", "ForecastTask", "GANProgressBar", "NonFiniteLossError", "PredictionWriter", "SocialLSTMTask", "TrajectoryGAN", "read_predictions"]

@@ -47,18 +47,14 @@ from contextlib import contextmanager
 from typing import Any
 
 import torch
-from lightning.pytorch import LightningModule
 from lightning.pytorch.cli import OptimizerCallable
 from torch import Tensor, nn
 from torch.optim import Optimizer
-from torchmetrics import MetricCollection
 
-from scgan_zoo.geometry import RasterGeometry
-from scgan_zoo.metrics import paper_metrics
 from scgan_zoo.models import create_model
 from scgan_zoo.tasks import losses
+from scgan_zoo.tasks.base import ForecastTask
 from scgan_zoo.tasks.hparams import check_counts, instantiated_by_cli
-from scgan_zoo.tasks.predict_writer import prediction_output
 from scgan_zoo.tasks.randomness import seeded_rng, step_seed
 
 _COUNTERS_KEY = "trajectory_gan_counters"
@@ -101,7 +97,7 @@ def _not_counted_as_global_step(optimizer: Any):
         optimizer._on_before_step, optimizer._on_after_step = before, after
 
 
-class TrajectoryGAN(LightningModule):
+class TrajectoryGAN(ForecastTask):
     """WGAN-GP training, evaluation and prediction of a conditional trajectory GAN.
 
     Args:
@@ -181,12 +177,6 @@ class TrajectoryGAN(LightningModule):
         self.generator_loss_fn = losses.generator_loss
         self.variety_loss_fn = losses.variety_loss
 
-    def configure_metrics(self) -> None:
-        """``val/`` and ``test/`` clones of the paper's metric collection."""
-        metrics: MetricCollection = paper_metrics()
-        self.val_metrics = metrics.clone(prefix="val/")
-        self.test_metrics = metrics.clone(prefix="test/")
-
     def configure_callbacks(self) -> list[Any]:
         """Swap Lightning's default progress bar for one that knows a generator step is ``n_critic`` batches."""
         from lightning.pytorch.callbacks import TQDMProgressBar
@@ -204,10 +194,6 @@ class TrajectoryGAN(LightningModule):
             self.generator_optimizer(self.model.generator.parameters()),
             self.critic_optimizer(self.model.critic.parameters()),
         ]
-
-    def forward(self, batch: dict[str, Any], num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
-        """Sample ``[B, K, T, 2]`` trajectories (actor frame, metres)."""
-        return self.model.generator(batch, num_samples=num_samples, noise=noise)
 
     # --------------------------------------------------------------- training
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> None:
@@ -303,62 +289,6 @@ class TrajectoryGAN(LightningModule):
             f"{self.generator_steps}, critic step {self.critic_steps}; training stopped before the optimizer "
             f"step, so no checkpoint of this state is written and the last good checkpoint is kept{last}."
         )
-
-    # ------------------------------------------------------ validation / test
-    def validation_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
-        self._evaluate(batch, batch_idx, self.val_metrics)
-
-    def test_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
-        self._evaluate(batch, batch_idx, self.test_metrics)
-
-    def _check_geometry(self, batch: dict[str, Any]) -> None:
-        """Fail clearly if the data's raster geometry is not the model's (once per run)."""
-        if getattr(self, "_geometry_checked", False):
-            return
-        model_geometry = getattr(self.model, "geometry", None)
-        meta = batch.get("meta") or [{}]
-        data_geometry = meta[0].get("raster_geometry") if isinstance(meta[0], dict) else None
-        if model_geometry is not None and data_geometry is not None:
-            data_geometry = RasterGeometry.from_dict(data_geometry)
-            if data_geometry != model_geometry:
-                raise ValueError(
-                    f"TrajectoryGAN: the data's raster geometry {data_geometry} differs from the model's "
-                    f"{model_geometry}; set the model's height/width/resolution/origin to the dataset's "
-                    "(see its manifest.json) or rewrite the dataset"
-                )
-        self._geometry_checked = True
-
-    def _eval_seed(self, batch_idx: int) -> int:
-        """Fixed evaluation seed per (rank, batch): the same weights give the same samples and metrics."""
-        return step_seed(0, self.global_rank, batch_idx)
-
-    def _evaluate(self, batch: dict[str, Any], batch_idx: int, metrics: MetricCollection) -> None:
-        self._check_geometry(batch)
-        with seeded_rng(self.device, self._eval_seed(batch_idx)):
-            samples = self.model.generator(batch, num_samples=self.hparams.eval_samples)
-        metrics.update(samples, batch)
-        self.log_dict(metrics, on_step=False, on_epoch=True, batch_size=samples.shape[0])
-
-    def on_fit_end(self) -> None:
-        """Print the last validation metrics as a table (rank zero)."""
-        rows = {k: v for k, v in self.trainer.callback_metrics.items() if k.startswith("val/")}
-        if rows and self.trainer.is_global_zero:
-            width = max(len(k) for k in rows)
-            lines = [f"{'metric':<{width}}  value", f"{'-' * width}  ----------"]
-            lines += [f"{k:<{width}}  {float(v):.4f}" for k, v in sorted(rows.items())]
-            print(f"Validation metrics after {self.generator_steps} generator steps:\n" + "\n".join(lines))
-
-    # ---------------------------------------------------------------- predict
-    def predict_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> dict[str, Any]:
-        """``predict_samples`` trajectories per actor with their ids (see `PredictionWriter`).
-
-        Returns a dict: ``samples`` float32 ``[B, K, T, 2]`` (CPU, actor frame), ``scene_id`` and
-        ``actor_id`` (lists of str), ``timestep`` int64 ``[B]`` (-1 where ``meta`` has none), and
-        ``origin_world [B, 2]`` / ``heading_world [B]`` (float64) when every ``meta`` has them.
-        """
-        with seeded_rng(self.device, self._eval_seed(batch_idx)):
-            samples = self.model.generator(batch, num_samples=self.hparams.predict_samples)
-        return prediction_output(samples, batch)
 
     # ------------------------------------------------------------- checkpoint
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:

@@ -21,7 +21,7 @@ def dataset(tmp_path):
 
 
 def test_batch_layout_and_float_conversion(dataset):
-    dm = TrajectoryDataModule(root=str(dataset), batch_size=4, num_workers=0)
+    dm = TrajectoryDataModule(root=str(dataset), batch_size=4, num_workers=0, train_metric_data=True)
     batch = next(iter(dm.train_dataloader()))
     assert batch["raster"].shape == (4, 3, RASTER.height, RASTER.width) and batch["raster"].dtype == torch.uint8
     assert batch["history"].shape == (4, 5, 6) and batch["future"].shape == (4, 8, 2)
@@ -31,6 +31,43 @@ def test_batch_layout_and_float_conversion(dataset):
     f = to_float_batch(dict(batch))
     assert f["raster"].dtype == torch.float32 and 0 <= f["raster"].min() and f["raster"].max() <= 1
     assert torch.equal(f["raster"] * 255, batch["raster"].float())
+
+
+def test_training_batches_leave_the_metric_data_undecoded(dataset, monkeypatch):
+    decoded: list[tuple[str, ...]] = []
+    import scgan_zoo.data.datamodule as dmod
+
+    real = dmod.decode_sample
+    monkeypatch.setattr(dmod, "decode_sample", lambda raw, keys: decoded.append(keys) or real(raw, keys))
+    dm = TrajectoryDataModule(root=str(dataset), batch_size=4, num_workers=0)
+    train = next(iter(dm.train_dataloader()))
+    assert not any(k.startswith("drivable") for k in train) and len(train["meta"]) == 4
+    assert all("drivable_dist.npy" not in keys for keys in decoded)
+    assert to_float_batch(dict(train))["raster"].dtype == torch.float32
+    val = next(iter(dm.val_dataloader()))  # evaluation batches keep everything the metrics read
+    assert val["drivable_dist"].shape[1:] == (FIELD.height, FIELD.width) and len(val["drivable"]) == len(val["meta"])
+
+
+def test_in_memory_training_gives_the_same_stream_and_reads_once(dataset, monkeypatch):
+    def stream_keys(dm, epochs):
+        loader = dm.train_dataloader()
+        return [keys_of(list(loader)) for _ in range(epochs)]
+
+    reference = stream_keys(TrajectoryDataModule(root=str(dataset), batch_size=3, num_workers=0), 3)
+    import scgan_zoo.data.datamodule as dmod
+
+    reads: list[str] = []
+    real = dmod.wds.tariterators.tarfile_samples
+    def counting(src, **kw):
+        src = list(src)
+        reads.extend(d["url"] for d in src)
+        return real(iter(src), **kw)
+
+    monkeypatch.setattr(dmod.wds.tariterators, "tarfile_samples", counting)
+    dm = TrajectoryDataModule(root=str(dataset), batch_size=3, num_workers=2, in_memory=True)
+    assert dm.train_dataloader().num_workers == 0  # decoded once, in this process
+    assert stream_keys(dm, 3) == reference
+    assert len(reads) == len(set(reads)) == 4  # every shard read once over three epochs
 
 
 def test_training_epoch_length_and_ranks_in_step(dataset):

@@ -11,7 +11,7 @@ from tests.metrics.helpers import FIELD, naive_signed_field
 
 COLUMNS = [
     "l2_mean3_avg", "l2_mean3_final", "ord_mean3_avg", "ord_mean3_final", "orfp_mean3_avg",
-    "orfp_mean3_final", "l2_min3_avg", "l2_min3_final", "l2_min20_avg", "l2_min20_final",
+    "orfp_mean3_final", "l2_min3_avg", "l2_min3_final", "l2_min20_avg", "l2_min20_final", "spread20_final",
 ]
 
 

@@ -107,3 +107,16 @@ def test_nan_at_unobserved_ground_truth_is_ignored():
     target[0, 1] = float("nan")
     valid = torch.tensor([[True, False]])
     assert displacement_error(PREDS, target, valid, "avg", "mean").item() == pytest.approx((5.0 + 2.0) / 2)
+
+
+def test_sample_spread_by_hand_and_as_a_metric() -> None:
+    from scgan_zoo.metrics import SampleSpread, sample_spread
+
+    preds = torch.zeros(2, 4, 8, 2)
+    preds[0, :, -1] = torch.tensor([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # 1 m from their mean each
+    preds[1, :, 3] = 5.0  # spread before the last point does not count
+    torch.testing.assert_close(sample_spread(preds), torch.tensor([1.0, 0.0]))
+    metric = SampleSpread()
+    metric.update(preds[:1])
+    metric.update(preds[1:])
+    torch.testing.assert_close(metric.compute(), torch.tensor(0.5, dtype=torch.float64))

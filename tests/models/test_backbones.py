@@ -7,6 +7,7 @@ import torch
 from torch import nn
 
 from scgan_zoo.models.backbones import (
+    POSITION_SCALE,
     DCGANEncoder,
     TimmEncoder,
     history_feature_dim,
@@ -29,6 +30,7 @@ def test_history_features_zeroes_invalid_steps_and_appends_flags() -> None:
         dtype=torch.float32,
     )
     assert out.shape == (2, history_feature_dim(3, 2))
+    expected[:, :6] /= POSITION_SCALE  # two entries per state: scaled as positions
     torch.testing.assert_close(out, expected)
 
 

@@ -10,6 +10,7 @@ from torch import nn
 
 from scgan_zoo.data.schema import FUTURE_STEPS
 from scgan_zoo.geometry import RasterGeometry
+from scgan_zoo.models.backbones import DCGANEncoder, receptive_field
 from scgan_zoo.models.critics import PlainLSTM, SceneCompliantCritic, TrajectoryCritic
 from tests.conftest import TINY_RASTER
 
@@ -21,7 +22,8 @@ def sc_critic(**kwargs) -> SceneCompliantCritic:
 
 
 def traj_critic(**kwargs) -> TrajectoryCritic:
-    args = dict(hidden=(16,), lstm_hidden=8, head_hidden=(8,), scene_base_channels=4, scene_num_blocks=3)
+    args = dict(hidden=(16,), lstm_hidden=8, head_hidden=(8,), scene_base_channels=4, scene_num_blocks=3,
+                geometry=TINY_RASTER)
     args.update(kwargs)
     return TrajectoryCritic(**args)
 
@@ -210,3 +212,99 @@ def test_default_geometry_is_the_papers() -> None:
     critic = SceneCompliantCritic(num_blocks=2, base_channels=2)
     assert critic.geometry == RasterGeometry(300, 300, 0.2, (50, 150))
     assert critic.rasterizer.sigma == 2.0
+
+
+# ---------------------------------------------------------------------- input scales and receptive field
+# The CPU size of benchmarks/paper_tables.py --cpu-networks and the paper size of configs/models/scgan.yaml.
+CPU_SIZE = dict(height=64, width=64, resolution=1.0, origin=(10, 32), noise_dim=8, backbone="mobilenetv3_small_050",
+                generator_history_hidden=(64,), generator_decoder_hidden=(128,), critic_base_channels=16,
+                critic_num_blocks=4, critic_state_channels=8)
+PAPER_SIZE: dict = {}
+
+
+def _straight_history(B: int, speed: float) -> torch.Tensor:
+    """0.4 s of driving straight at ``speed`` (m/s) ending at the origin, heading +x."""
+    h = torch.zeros(B, 5, 6)
+    h[:, :, 0] = -speed * 0.1 * torch.arange(4, -1, -1)
+    h[:, :, 2] = speed
+    return h
+
+
+def _trajectory_sensitivity(critic: nn.Module, geometry: RasterGeometry, speed: float, seed: int = 0) -> float:
+    """Mean over a batch of |dD / d traj| for realistic 4 s trajectories near a constant-speed line."""
+    g = torch.Generator().manual_seed(seed)
+    B = 4
+    batch = {"raster": torch.rand(B, 3, geometry.height, geometry.width, generator=g) * 0.5,
+             "history": _straight_history(B, speed), "history_valid": torch.ones(B, 5, dtype=torch.bool)}
+    t = torch.arange(1, FUTURE_STEPS + 1) * 0.5
+    traj = torch.stack((10.0 * t, torch.zeros(FUTURE_STEPS)), -1).expand(B, -1, -1) + torch.randn(B, FUTURE_STEPS, 2, generator=g)
+    traj = traj.clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad(critic(batch, traj).sum(), traj)
+    return float(grad.flatten(1).norm(dim=1).mean())
+
+
+@pytest.mark.parametrize("size", ["cpu", "paper"])
+def test_sc_critic_trajectory_sensitivity_does_not_depend_on_the_state_units(size: str) -> None:
+    # Raw states of ~10 m/s used to dominate the per-sample normalization after the fusion and divide the
+    # trajectory's gradient by 10-14 (measured before the input scales); now within 2x, for three inits.
+    from scgan_zoo.models import create_model
+
+    kwargs = CPU_SIZE if size == "cpu" else PAPER_SIZE
+    for seed in range(2 if size == "paper" else 3):
+        torch.manual_seed(seed)
+        model = create_model("scgan", **kwargs)
+        realistic = _trajectory_sensitivity(model.critic, model.geometry, speed=10.0, seed=seed)
+        zero = _trajectory_sensitivity(model.critic, model.geometry, speed=0.0, seed=seed)
+        assert 0.5 <= realistic / zero <= 2.0, (seed, realistic, zero)
+
+
+def test_receptive_field_of_conv_chains_by_hand() -> None:
+    # Five DCGAN blocks (4x4, stride 2): 1 + 3 * (1 + 2 + 4 + 8 + 16) = 94 px.
+    assert receptive_field(DCGANEncoder(3, 4, num_blocks=5)) == (94, 94)
+    chain = nn.Sequential(nn.Conv2d(1, 1, 3), nn.Conv2d(1, 1, (5, 3), stride=2), nn.Conv2d(1, 1, 3, dilation=2))
+    assert receptive_field(chain) == (1 + 2 + 4 + 2 * 2 * 2, 1 + 2 + 2 + 2 * 2 * 2)
+
+
+def test_receptive_field_matches_the_gradient_support() -> None:
+    # Independent check: the input pixels one output cell depends on, found by autograd.
+    torch.manual_seed(0)
+    net = DCGANEncoder(1, 2, num_blocks=3, norm="none")
+    x = torch.randn(1, 1, 64, 64, requires_grad=True)
+    out = net(x)
+    out[0, :, 4, 4].sum().backward()
+    rows = torch.nonzero(x.grad[0, 0].abs().sum(dim=1)).flatten()
+    assert int(rows.max() - rows.min() + 1) == receptive_field(net)[0] == 22
+
+
+@pytest.mark.parametrize("name", ["scgan", "scgan_1channel", "scgan_no_scene", "scgan_mnet"])
+def test_paper_size_sc_critics_see_the_whole_raster(name: str) -> None:
+    from scgan_zoo.models import create_model
+
+    critic = create_model(name).critic
+    rows, cols = critic.receptive_field()
+    assert rows >= critic.geometry.height and cols >= critic.geometry.width
+    if critic.encoder_type == "dcgan":  # a pooled head would see 94 px (19 m) only
+        assert receptive_field_pooled(critic) == (94, 94)
+
+
+def receptive_field_pooled(critic: SceneCompliantCritic) -> tuple[int, int]:
+    return receptive_field(critic.stem, critic.body)
+
+
+@pytest.mark.parametrize("name", ["gan_concat_scene", "gan_lstm_concat_scene"])
+def test_paper_size_baseline_scene_cnn_sees_the_whole_raster(name: str) -> None:
+    from scgan_zoo.models import create_model
+
+    critic = create_model(name).critic
+    rows, cols = critic.scene_receptive_field()
+    assert rows >= critic.geometry.height and cols >= critic.geometry.width
+
+
+def test_full_map_head_relates_far_apart_pixels(make_batch) -> None:
+    # With the full-map head, the score depends on every pixel of the raster, corners included.
+    torch.manual_seed(0)
+    critic = sc_critic(head="full")
+    batch = make_batch(batch_size=1)
+    raster = batch["raster"].clone().requires_grad_(True)
+    critic({**batch, "raster": raster}, batch["future"]).sum().backward()
+    assert (raster.grad[0].abs().sum(dim=0) > 0).float().mean() > 0.9

@@ -27,6 +27,7 @@ TINY_SCGAN = dict(
 )
 TINY_BASELINE = dict(
     TINY_GENERATOR,
+    height=TINY_RASTER.height, width=TINY_RASTER.width, resolution=TINY_RASTER.resolution, origin=TINY_RASTER.origin,
     critic_hidden=(16,), critic_lstm_hidden=8, critic_head_hidden=(8,), critic_scene_base_channels=4,
     critic_scene_num_blocks=3,
 )
@@ -55,7 +56,7 @@ def test_every_entry_generates_and_scores(name: str, make_batch) -> None:
     assert scores.shape == (2,) and torch.isfinite(scores).all()
     # Generator gradients flow through the critic (the adversarial loss of the generator).
     model.critic(batch, samples[:, 1]).sum().backward()
-    head = model.generator.decoder[-1].weight
+    head = model.generator.decoder.layers[-1].weight
     assert head.grad is not None and head.grad.abs().sum() > 0
 
 

@@ -102,10 +102,58 @@ def test_gradients_reach_backbone_and_mlps(make_batch) -> None:
     gen = tiny_generator().train()
     gen(make_batch(batch_size=2), num_samples=2).square().sum().backward()
     params = dict(gen.named_parameters())
-    for name in ("decoder.0.weight", "history_encoder.0.weight", "scene_encoder.body.conv_stem.weight"):
+    for name in ("decoder.layers.0.weight", "history_encoder.0.weight", "scene_encoder.body.conv_stem.weight"):
         assert params[name].grad is not None and params[name].grad.abs().sum() > 0, name
 
 
 def test_rejects_negative_noise_dim() -> None:
     with pytest.raises(ValueError, match="noise_dim"):
         tiny_generator(noise_dim=-1)
+
+
+def _moving_batch(make_batch, speed: float = 8.0):
+    batch = make_batch(batch_size=3)
+    h = torch.zeros(3, 5, 6)
+    h[:, :, 0] = -speed * 0.1 * torch.arange(4, -1, -1)
+    h[:, :, 2] = speed
+    return {**batch, "history": h, "history_valid": torch.ones(3, 5, dtype=torch.bool)}
+
+
+def test_cv_residual_starts_near_constant_velocity_and_absolute_near_the_actor(make_batch) -> None:
+    # At initialization a residual generator is within a few metres of the constant-velocity line
+    # (8 m/s: 32 m at 4 s), where the paper's absolute output sits within ~0.5 m of the actor.
+    torch.manual_seed(0)
+    batch = _moving_batch(make_batch)
+    t = torch.arange(1, FUTURE_STEPS + 1) * 0.5
+    cv = torch.stack((8.0 * t, torch.zeros(FUTURE_STEPS)), -1)
+    with torch.no_grad():
+        residual = tiny_generator()(batch, num_samples=4)
+        absolute = tiny_generator(output="absolute")(batch, num_samples=4)
+    assert (residual - cv).norm(dim=-1).amax() < 4.0
+    assert absolute.norm(dim=-1).amax() < 1.0
+    # The residual is t * r: it grows with the horizon, zero offset at t = 0.
+    offsets = (residual - cv).norm(dim=-1).mean(dim=(0, 1))
+    assert offsets[-1] > offsets[0]
+
+
+def test_noise_at_every_layer_spreads_samples_more_than_at_the_input(make_batch) -> None:
+    batch = _moving_batch(make_batch)
+
+    def spread(**kw) -> float:
+        from scgan_zoo.metrics import sample_spread
+
+        torch.manual_seed(0)
+        with torch.no_grad():
+            return float(sample_spread(tiny_generator(**kw)(batch, num_samples=20)).mean())
+
+    assert spread(noise_injection="every_layer") > 2 * spread(noise_injection="input", output="absolute")
+
+
+def test_decoder_layers_take_the_noise_as_configured() -> None:
+    every = tiny_generator(noise_dim=4, decoder_hidden=(32, 16))
+    first = tiny_generator(noise_dim=4, decoder_hidden=(32, 16), noise_injection="input")
+    emb = every.embed_dim
+    assert [layer.in_features for layer in every.decoder.layers] == [emb + 4, 32 + 4, 16 + 4]
+    assert [layer.in_features for layer in first.decoder.layers] == [emb + 4, 32, 16]
+    with pytest.raises(ValueError, match="output"):
+        tiny_generator(output="velocity")

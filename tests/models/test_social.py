@@ -273,7 +273,9 @@ def test_social_gan_noise_makes_samples_differ():
     assert torch.equal(gen(batch, noise=noise), gen(batch, noise=noise))
     det = tiny_generator(noise_dim=0)
     d = det(batch, num_samples=3)
-    assert torch.equal(d[:, 0], d[:, 2])
+    # The K rows of one batched float32 matmul may be reduced in another order with several threads
+    # (4.8e-7 seen with 2 threads), so the deterministic samples agree to rounding, not bit for bit.
+    torch.testing.assert_close(d[:, 0], d[:, 2], rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="noise must be"):
         gen(batch, noise=torch.randn(2, 3, 5))
 

@@ -25,7 +25,7 @@ TINY_SCGAN = dict(
     critic_base_channels=4, critic_num_blocks=3, critic_state_channels=4,
 )
 TINY_BASELINE = dict(
-    noise_dim=4, backbone="mobilenetv3_small_050", generator_history_hidden=(16,), generator_decoder_hidden=(32,),
+    height=32, width=32, resolution=2.0, origin=(6.0, 16.0), noise_dim=4, backbone="mobilenetv3_small_050", generator_history_hidden=(16,), generator_decoder_hidden=(32,),
     critic_hidden=(16,), critic_lstm_hidden=8, critic_head_hidden=(8,), critic_scene_base_channels=4,
     critic_scene_num_blocks=3,
 )
@@ -156,8 +156,10 @@ def test_validation_and_test_log_paper_metrics_and_fit_prints_table(capsys: pyte
     )
     t = trainer(max_steps=1, limit_val_batches=2)
     t.fit(task, loader(length=6), loader(length=4, seed=1))
-    names = set(paper_metrics().keys())
+    names = set(paper_metrics().keys()) | {"min20_over_mean3"}
     assert {k[len("val/"):] for k in t.callback_metrics if k.startswith("val/")} == names
+    ratio = t.callback_metrics["val/l2_min20_avg"] / t.callback_metrics["val/l2_mean3_avg"]
+    torch.testing.assert_close(t.callback_metrics["val/min20_over_mean3"], ratio)
     assert calls.count(20) == 2  # one validation pass of 2 batches, 20 samples each
     out = capsys.readouterr().out
     assert "Validation metrics after 1 generator steps" in out

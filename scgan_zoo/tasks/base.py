@@ -1,0 +1,150 @@
+"""`ForecastTask`: what every zoo task shares (metrics, seeded evaluation, prediction, the geometry check),
+and `ForecastEvaluation`, the task of models that are not trained (``constant_velocity``).
+
+A subclass provides ``self.model`` with a ``.generator(batch, num_samples=K) -> [B, K, T, 2]`` and
+``hparams.eval_samples`` / ``hparams.predict_samples``; it adds training.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from lightning.pytorch import LightningModule
+from torch import Tensor, nn
+from torchmetrics import MetricCollection
+
+from scgan_zoo.geometry import RasterGeometry
+from scgan_zoo.metrics import paper_metrics
+from scgan_zoo.models import create_model
+from scgan_zoo.tasks.hparams import check_counts, instantiated_by_cli
+from scgan_zoo.tasks.predict_writer import prediction_output
+from scgan_zoo.tasks.randomness import seeded_rng, step_seed
+
+
+class ForecastTask(LightningModule):
+    """Base of the trajectory-forecasting tasks: validation/test metrics and prediction from ``model.generator``."""
+
+    def configure_metrics(self) -> None:
+        """``val/`` and ``test/`` clones of the paper's metric collection."""
+        metrics: MetricCollection = paper_metrics()
+        self.val_metrics = metrics.clone(prefix="val/")
+        self.test_metrics = metrics.clone(prefix="test/")
+
+    def forward(self, batch: dict[str, Any], num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
+        """Sample ``[B, K, T, 2]`` trajectories (actor frame, metres)."""
+        return self.model.generator(batch, num_samples=num_samples, noise=noise)
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
+        self._evaluate(batch, batch_idx, self.val_metrics)
+
+    def test_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
+        self._evaluate(batch, batch_idx, self.test_metrics)
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_diversity_ratio("val/")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_diversity_ratio("test/")
+
+    def _log_diversity_ratio(self, prefix: str) -> None:
+        """``<prefix>min20_over_mean3``: l2 min@20 avg / l2 mean@3 avg (1 = collapsed samples; lower = more
+        useful diversity)."""
+        metrics = self.val_metrics if prefix == "val/" else self.test_metrics
+        mean3, min20 = metrics[f"{prefix}l2_mean3_avg"], metrics[f"{prefix}l2_min20_avg"]
+        if not (mean3.update_called and min20.update_called):
+            return
+        ratio = min20.compute() / mean3.compute().clamp_min(1e-9)
+        self.log(f"{prefix}min20_over_mean3", ratio, on_step=False, on_epoch=True)
+
+    def _check_geometry(self, batch: dict[str, Any]) -> None:
+        """Fail clearly if the data's raster geometry is not the model's (once per run)."""
+        if getattr(self, "_geometry_checked", False):
+            return
+        model_geometry = getattr(self.model, "geometry", None)
+        meta = batch.get("meta") or [{}]
+        data_geometry = meta[0].get("raster_geometry") if isinstance(meta[0], dict) else None
+        if model_geometry is not None and data_geometry is not None:
+            data_geometry = RasterGeometry.from_dict(data_geometry)
+            if data_geometry != model_geometry:
+                raise ValueError(
+                    f"{type(self).__name__}: the data's raster geometry {data_geometry} differs from the model's "
+                    f"{model_geometry}; set the model's height/width/resolution/origin to the dataset's "
+                    "(see its manifest.json) or rewrite the dataset"
+                )
+        self._geometry_checked = True
+
+    def _eval_seed(self, batch_idx: int) -> int:
+        """Fixed evaluation seed per (rank, batch): the same weights give the same samples and metrics."""
+        return step_seed(0, self.global_rank, batch_idx)
+
+    def _evaluate(self, batch: dict[str, Any], batch_idx: int, metrics: MetricCollection) -> None:
+        self._check_geometry(batch)
+        with seeded_rng(self.device, self._eval_seed(batch_idx)):
+            samples = self.model.generator(batch, num_samples=self.hparams.eval_samples)
+        metrics.update(samples, batch)
+        self.log_dict(metrics, on_step=False, on_epoch=True, batch_size=samples.shape[0])
+
+    def on_fit_end(self) -> None:
+        """Print the last validation metrics as a table (rank zero)."""
+        rows = {k: v for k, v in self.trainer.callback_metrics.items() if k.startswith("val/")}
+        if rows and self.trainer.is_global_zero:
+            width = max(len(k) for k in rows)
+            lines = [f"{'metric':<{width}}  value", f"{'-' * width}  ----------"]
+            lines += [f"{k:<{width}}  {float(v):.4f}" for k, v in sorted(rows.items())]
+            steps = getattr(self, "generator_steps", self.global_step)
+            print(f"Validation metrics after {steps} generator steps:\n" + "\n".join(lines))
+
+    def predict_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> dict[str, Any]:
+        """``predict_samples`` trajectories per actor with their ids (see `PredictionWriter`).
+
+        Returns a dict: ``samples`` float32 ``[B, K, T, 2]`` (CPU, actor frame), ``scene_id`` and
+        ``actor_id`` (lists of str), ``timestep`` int64 ``[B]`` (-1 where ``meta`` has none), and
+        ``origin_world [B, 2]`` / ``heading_world [B]`` (float64) when every ``meta`` has them.
+        """
+        with seeded_rng(self.device, self._eval_seed(batch_idx)):
+            samples = self.model.generator(batch, num_samples=self.hparams.predict_samples)
+        return prediction_output(samples, batch)
+
+
+class ForecastEvaluation(ForecastTask):
+    """Validation, test and prediction of a model that is not trained (e.g. ``constant_velocity``).
+
+    Args:
+        model: an ``nn.Module`` with ``.generator`` or a zoo name for `create_model`.
+        model_kwargs: keyword arguments for `create_model` when ``model`` is a name.
+        eval_samples: samples per actor in validation/test (the metrics need >= 20).
+        predict_samples: samples per actor returned by `predict_step`.
+
+    ``fit`` is refused: there is nothing to train.
+    """
+
+    def __init__(
+        self,
+        model: nn.Module | str = "constant_velocity",
+        model_kwargs: dict[str, Any] | None = None,
+        eval_samples: int = 20,
+        predict_samples: int = 20,
+    ) -> None:
+        super().__init__()
+        check_counts("ForecastEvaluation", eval_samples=eval_samples, predict_samples=predict_samples)
+        if model_kwargs and not isinstance(model, str):
+            raise ValueError("ForecastEvaluation: model_kwargs only applies when `model` is a zoo name")
+        self.save_hyperparameters(ignore=[] if instantiated_by_cli() or isinstance(model, str) else ["model"])
+        if isinstance(model, str):
+            model = create_model(model, **(model_kwargs or {}))
+        if not isinstance(getattr(model, "generator", None), nn.Module):
+            raise TypeError(f"ForecastEvaluation: model {type(model).__name__} has no nn.Module `.generator`")
+        self.model = model
+        self.configure_metrics()
+
+    def on_fit_start(self) -> None:
+        raise RuntimeError(
+            f"ForecastEvaluation: {type(self.model).__name__} is not trained; run `validate`, `test` or `predict`"
+        )
+
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        self.on_fit_start()
+
+    def configure_optimizers(self) -> list[torch.optim.Optimizer]:
+        return []

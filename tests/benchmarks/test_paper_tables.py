@@ -1,0 +1,59 @@
+"""benchmarks/paper_tables.py: seed aggregation, CSV layout, learning-rate pairs (no training here)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib.util
+import io
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+_spec = importlib.util.spec_from_file_location("paper_tables", REPO / "benchmarks" / "paper_tables.py")
+paper_tables = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(paper_tables)
+
+
+def record(model: str, seed: int, l2: float, lrs=(2e-4, 5e-4)) -> dict:
+    metrics = {k: l2 for k, _ in paper_tables.COLUMNS}
+    return {"model": model, "seed": seed, "metrics": metrics, "task": "TrajectoryGAN", "config": f"configs/models/{model}.yaml",
+            "learning_rates": {"generator": lrs[0], "critic": lrs[1]}, "generator_steps": 10, "training_batches": 30,
+            "batch_size": 4, "data_root": "d", "cli_args": ["--model.init_args.x", "1"],
+            "data_counts": {"train": {"scenes": 1, "samples": 5}, "test": {"scenes": 1, "samples": 3}}}
+
+
+def test_mean_and_sample_std_over_seeds(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for seed, l2 in enumerate((1.0, 2.0, 4.0)):
+        (runs / f"scgan.seed{seed}.json").write_text(json.dumps(record("scgan", seed, l2)))
+    (runs / "gan_no_scene.seed0.json").write_text(json.dumps(record("gan_no_scene", 0, 3.0)))
+    results = paper_tables.collect(tmp_path)
+    agg = results["scgan"]
+    assert agg["seeds"] == [0, 1, 2]
+    assert agg["metrics"]["l2_mean3_avg"] == pytest.approx(7 / 3)
+    assert agg["metrics_std"]["l2_mean3_avg"] == pytest.approx(math.sqrt(((1 - 7 / 3) ** 2 + (2 - 7 / 3) ** 2 + (4 - 7 / 3) ** 2) / 2))
+    assert math.isnan(results["gan_no_scene"]["metrics_std"]["l2_mean3_avg"])
+    rows = list(csv.DictReader(io.StringIO(paper_tables.csv_table(["gan_no_scene", "scgan"], results))))
+    assert [r["model"] for r in rows] == ["gan_no_scene", "scgan"]
+    assert float(rows[1]["l2_mean3_avg"]) == pytest.approx(7 / 3, rel=1e-5) and rows[1]["seeds"] == "0 1 2"
+    assert float(rows[1]["l2_mean3_avg_std"]) == pytest.approx(agg["metrics_std"]["l2_mean3_avg"], rel=1e-5)
+    assert (rows[1]["generator_lr"], rows[1]["critic_lr"]) == ("0.0002", "0.0005")
+    md = paper_tables.markdown_table("T", ["constant_velocity", "scgan"], results)
+    assert "2.333 ± 1.528" in md and "| Constant velocity | n/a" in md
+
+
+def test_learning_rate_pairs() -> None:
+    assert paper_tables.parse_lr_pair("5e-4") == (5e-4, 5e-4)
+    assert paper_tables.parse_lr_pair("1e-4,3e-4") == (1e-4, 3e-4)
+    with pytest.raises(argparse.ArgumentTypeError):
+        paper_tables.parse_lr_pair("0,1e-4")
+    assert paper_tables.lr_tag((2e-4, 5e-4)) == "lr0.0002_0.0005"
+
+
+def test_every_table_has_the_constant_velocity_row() -> None:
+    assert all(models[0] == "constant_velocity" for _, models in paper_tables.TABLES.values())
