@@ -27,6 +27,8 @@ record is ``runs/search/<config>.lr<G>_<C>.json``; every run JSON and table name
 
 Outputs under ``<out>/<name>/``:
 
+* ``runs/<config>.seed<S>.metrics.csv``: the run's training curves (losses, critic gradient norm, and the
+  validation columns every ``--val-every`` generator steps, diversity included).
 * ``runs/<config>.seed<S>.json`` per run: CLI arguments, seed, learning rates, generator/optimizer steps,
   training batches, batch size, data counts per split, wall times, the validation and the test metrics
   (`scgan_zoo.metrics.paper_metrics` keys + ``min20_over_mean3``). A run whose JSON exists (with the same
@@ -144,12 +146,20 @@ def run_args(config: str, opts: argparse.Namespace, ckpt_dir: Path, seed: int, s
         ckpt_cb = {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
                    "init_args": {"dirpath": str(ckpt_dir), "save_last": True, "save_top_k": 0,
                                  "every_n_train_steps": opts.ckpt_every if gan else opts.ckpt_every * opts.n_critic_equivalent}}
-        args += ["--trainer.max_steps", str(steps), "--trainer.callbacks", yaml_value([ckpt_cb])]
+        logger = {"class_path": "lightning.pytorch.loggers.CSVLogger", "init_args": {"save_dir": str(ckpt_dir), "name": "logs"}}
+        args += ["--trainer.max_steps", str(steps), "--trainer.callbacks", yaml_value([ckpt_cb]),
+                 "--trainer.logger", yaml_value(logger), "--trainer.log_every_n_steps", "30"]
+        n_critic = cfg["model"]["init_args"].get("n_critic", 1) if gan else 1
+        if opts.val_every and steps > opts.val_every:
+            args += ["--trainer.limit_val_batches", "1.0", "--trainer.num_sanity_val_steps", "0",
+                     "--trainer.check_val_every_n_epoch", "null",
+                     "--trainer.val_check_interval", str(opts.val_every * n_critic * (1 if gan else opts.n_critic_equivalent))]
+        else:
+            args += ["--trainer.limit_val_batches", "0"]
     else:
-        args += ["--trainer.callbacks", "[]"]
+        args += ["--trainer.callbacks", "[]", "--trainer.logger", "false", "--trainer.limit_val_batches", "0"]
     args += [
-        "--trainer.accelerator", opts.accelerator, "--trainer.devices", "1",
-        "--trainer.strategy", "auto", "--trainer.logger", "false", "--trainer.limit_val_batches", "0",
+        "--trainer.accelerator", opts.accelerator, "--trainer.devices", "1", "--trainer.strategy", "auto",
         "--trainer.enable_progress_bar", "false", "--trainer.enable_model_summary", "false",
         "--trainer.default_root_dir", str(ckpt_dir),
         "--data.root", str(opts.data_root), "--data.synthetic", "null", "--data.batch_size", str(opts.batch_size),
@@ -181,6 +191,23 @@ def data_counts(root: Path) -> dict[str, dict[str, int]]:
 
     splits = read_manifest(root)["splits"]
     return {k: {"scenes": int(v.get("scenes", 0)), "samples": int(v["samples"])} for k, v in splits.items()}
+
+
+def copy_training_log(work: Path, dest: Path) -> int:
+    """Concatenate the CSV logs of a run's fit (one version per start or resume) into ``dest``; returns rows."""
+    rows: list[dict[str, str]] = []
+    for f in sorted((work / "logs").glob("version_*/metrics.csv"), key=lambda p: int(p.parent.name.split("_")[1])):
+        with open(f, newline="") as fh:
+            rows += list(csv.DictReader(fh))
+    if not rows:
+        return 0
+    fields = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(dest, buf.getvalue())
+    return len(rows)
 
 
 def _evaluate(trainer: Any, model: Any, dm: Any, split: str) -> dict[str, float]:
@@ -228,6 +255,7 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int,
         tmp = ckpt.with_suffix(".ckpt.tmp")
         trainer.save_checkpoint(tmp)
         os.replace(tmp, ckpt)
+    log_rows = copy_training_log(work, result_path.with_suffix(".metrics.csv")) if config not in UNTRAINED else 0
     t0 = time.perf_counter()
     results = {split: _evaluate(trainer, model, dm, split) for split in evaluate}
     eval_s = time.perf_counter() - t0
@@ -255,6 +283,7 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int,
         "fit_seconds": round(fit_s, 2),
         "eval_seconds": round(eval_s, 2),
         "checkpoint": str(ckpt) if config not in UNTRAINED else None,
+        "training_log": result_path.with_suffix(".metrics.csv").name if log_rows else None,
         "val_metrics": results.get("val", {}),
         "metrics": results.get("test", {}),
         "environment": {"torch": torch.__version__, "python": platform.python_version(), "machine": platform.machine(),
@@ -420,6 +449,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--search-steps", type=int, default=None, help="generator steps of a search trial (default --steps)")
     p.add_argument("--select-metric", default="l2_mean3_avg", help="validation metric the search minimises")
     p.add_argument("--ckpt-every", type=int, default=250, help="generator steps between resumable checkpoints")
+    p.add_argument("--val-every", type=int, default=500,
+                   help="generator steps between validations during fit (curves in runs/<run>.metrics.csv); 0: none")
     p.add_argument("--n-critic-equivalent", type=int, default=3,
                    help="Social-LSTM optimizer steps per GAN generator step (the GAN configs' n_critic: equal batches)")
     p.add_argument("--batch-size", type=int, default=64)

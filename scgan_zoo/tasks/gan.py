@@ -171,7 +171,8 @@ class TrajectoryGAN(ForecastTask):
 
     # ------------------------------------------------------------------ hooks
     def configure_losses(self) -> None:
-        """The loss functions (override to change the adversarial objective)."""
+        """The loss functions (override to change the adversarial objective; the gradient penalty's must
+        take ``return_norm=True`` and then return ``(penalty, mean gradient norm)``, as `losses.gradient_penalty`)."""
         self.critic_loss_fn = losses.critic_loss
         self.gradient_penalty_fn = losses.gradient_penalty
         self.generator_loss_fn = losses.generator_loss
@@ -219,11 +220,12 @@ class TrajectoryGAN(ForecastTask):
         try:
             wasserstein = self.critic_loss_fn(critic(batch, real), critic(batch, fake), weight)
             lam = self.hparams.gradient_penalty_weight
-            penalty = (
-                self.gradient_penalty_fn(lambda traj: critic(batch, traj), real, fake, weight)
-                if lam > 0
-                else torch.zeros_like(wasserstein)
-            )
+            if lam > 0:
+                penalty, grad_norm = self.gradient_penalty_fn(
+                    lambda traj: critic(batch, traj), real, fake, weight, return_norm=True
+                )
+            else:
+                penalty = grad_norm = torch.zeros_like(wasserstein)
             loss = wasserstein + lam * penalty
             self._check_finite("critic loss", loss)
             optimizer.zero_grad()
@@ -237,6 +239,8 @@ class TrajectoryGAN(ForecastTask):
         self.log("train/critic_loss", loss.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         self.log("train/wasserstein", -wasserstein.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         self.log("train/gradient_penalty", penalty.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
+        # mean ||dD/d traj|| on the penalty's interpolates: how much the critic's score says about the trajectory
+        self.log("train/critic_grad_norm", grad_norm.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         return loss.detach()
 
     def generator_step(self, batch: dict[str, Any], optimizer: Any) -> Tensor:

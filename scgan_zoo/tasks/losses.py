@@ -44,7 +44,8 @@ def gradient_penalty(
     fake: Tensor,
     weight: Tensor | None = None,
     epsilon: Tensor | None = None,
-) -> Tensor:
+    return_norm: bool = False,
+) -> Tensor | tuple[Tensor, Tensor]:
     """WGAN-GP penalty ``E[(||grad_o D(o~)||_2 - 1)^2]`` on ``o~ = eps * real + (1 - eps) * fake``.
 
     The gradient is taken w.r.t. the trajectory coordinates, flattened per sample (``T * 2`` values),
@@ -58,6 +59,7 @@ def gradient_penalty(
         fake: generated trajectories ``[B, T, 2]`` (detached or not: only the interpolate is differentiated).
         weight: optional ``[B]`` sample weights.
         epsilon: interpolation factors ``[B]`` in [0, 1]; drawn from U[0, 1] per sample when omitted.
+        return_norm: also return the (weighted, detached) mean gradient norm, a training diagnostic.
     """
     if real.shape != fake.shape:
         raise ValueError(f"gradient_penalty: real {tuple(real.shape)} and fake {tuple(fake.shape)} differ")
@@ -70,7 +72,10 @@ def gradient_penalty(
         scores = critic(interpolate)
         (grad,) = torch.autograd.grad(scores.sum(), interpolate, create_graph=True)
     norm = torch.linalg.vector_norm(grad.reshape(B, -1), ord=2, dim=1)
-    return weighted_mean((norm - 1.0) ** 2, weight)
+    penalty = weighted_mean((norm - 1.0) ** 2, weight)
+    if return_norm:
+        return penalty, weighted_mean(norm.detach(), weight)
+    return penalty
 
 
 def displacement_error(pred: Tensor, target: Tensor, valid: Tensor) -> Tensor:

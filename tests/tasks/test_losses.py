@@ -123,3 +123,14 @@ def test_variety_loss_masks_unobserved_points_and_actors() -> None:
 def test_variety_loss_rejects_bad_shapes() -> None:
     with pytest.raises(ValueError, match="samples must be"):
         variety_loss(torch.zeros(2, 8, 2), torch.zeros(2, 8, 2), torch.ones(2, 8, dtype=torch.bool))
+
+
+def test_gradient_penalty_returns_the_mean_norm_on_request() -> None:
+    # D(o) = 0.5 |o|^2 has grad o: the norm of each interpolate is known in closed form.
+    real, fake = torch.ones(2, 8, 2), torch.zeros(2, 8, 2)
+    eps = torch.tensor([0.5, 1.0])
+    gp, norm = gradient_penalty(lambda o: 0.5 * (o**2).flatten(1).sum(1), real, fake, epsilon=eps, return_norm=True)
+    norms = eps * 4.0  # |eps * ones(16)| = 4 eps
+    torch.testing.assert_close(norm, norms.mean())
+    torch.testing.assert_close(gp, ((norms - 1) ** 2).mean())
+    assert not norm.requires_grad
