@@ -45,6 +45,7 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from scgan_zoo.data.schema import KEYS, SEGMENT_COLUMNS, TRAINING_KEYS, check_drivable_arrays
 from scgan_zoo.data.shards import decode_sample, read_manifest, sample_name
+from scgan_zoo.processes import init_worker
 
 log = logging.getLogger(__name__)
 
@@ -297,6 +298,7 @@ class ResumableLoader(DataLoader):
         # Its own generator: creating an iterator then never draws on the global torch RNG, so the
         # random numbers of training (noise, penalty epsilons) do not depend on epoch boundaries.
         kwargs.setdefault("generator", torch.Generator().manual_seed(dataset.seed))
+        kwargs.setdefault("worker_init_fn", init_worker)  # workers die with the main process, leave Ctrl-C to it
         super().__init__(dataset, batch_size=None, persistent_workers=False, **kwargs)
         self._next_epoch = 0
         self._resume: tuple[int, int] | None = None

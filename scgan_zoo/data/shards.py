@@ -15,13 +15,14 @@ Splits are by scene, never by sample.
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import logging
+import multiprocessing
 import tarfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ import shapely
 
 from scgan_zoo.data.schema import KEYS, SCHEMA_VERSION, SampleConfig, check_drivable_arrays
 from scgan_zoo.io import atomic_path, atomic_write_bytes, remove_stale_temps
+from scgan_zoo.processes import init_worker, terminate_pool
 from scgan_zoo.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -254,11 +256,21 @@ def write_dataset(
     say(f"{len(jobs)} shards planned, {len(jobs) - len(todo)} already done, writing {len(todo)}")
     t0 = time.perf_counter()
     if workers > 1 and len(todo) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_run_job, j, str(out), load_scene, config) for j in todo]
-            for k, f in enumerate(futures, 1):
-                r = f.result()
+        # Workers die with this process and leave Ctrl-C to it (scgan_zoo.processes); on any exception
+        # here, KeyboardInterrupt included, the pool is stopped at once and the workers' partial shards
+        # (temporary files) are removed: only complete shards stay, and a rerun resumes.
+        pool = multiprocessing.Pool(processes=workers, initializer=init_worker)
+        try:
+            run = functools.partial(_run_job, out=str(out), load_scene=load_scene, cfg=config)
+            for k, r in enumerate(pool.imap(run, todo), 1):
                 say(f"[{k}/{len(todo)}] {r['split']}/{r['name']}: {r['samples']} samples")
+            pool.close()
+            pool.join()
+        except BaseException:
+            terminate_pool(pool)
+            for split in refs_by_split:
+                remove_stale_temps(out / split)
+            raise
     else:
         for k, j in enumerate(todo, 1):
             r = _run_job(j, str(out), load_scene, config)
