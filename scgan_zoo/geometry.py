@@ -56,6 +56,13 @@ class RasterGeometry:
         if len(self.origin) != 2:
             raise ValueError(f"RasterGeometry: origin must be (h0, w0), got {self.origin!r}")
         object.__setattr__(self, "origin", (float(self.origin[0]), float(self.origin[1])))
+        h0, w0 = self.origin
+        # The actor's cell (H - 1 - h0, w0) must be on the raster, or every rasterized input is empty.
+        if not (-0.5 <= h0 <= self.height - 0.5 and -0.5 <= w0 <= self.width - 0.5):
+            raise ValueError(
+                f"RasterGeometry: origin {self.origin} puts the actor outside the {self.height} x {self.width} raster "
+                f"(origin = (pixel rows behind the actor, pixel columns left of it), each in [0, size - 1])"
+            )
 
     # ------------------------------------------------------------------ basic properties
     @property

@@ -84,3 +84,14 @@ def test_wrap_angle():
     assert w[2] == pytest.approx(math.pi)
     torch.testing.assert_close(wrap_angle(torch.tensor(a)), torch.tensor(w))
 
+
+
+@pytest.mark.parametrize("origin", [(300, 150), (50, 300), (-1, 150), (50, -0.6)])
+def test_origin_outside_the_raster_is_refused(origin) -> None:
+    with pytest.raises(ValueError, match="outside the 300 x 300 raster"):
+        RasterGeometry(300, 300, 0.2, origin)
+
+
+def test_origin_on_the_raster_edges_is_accepted() -> None:
+    assert RasterGeometry(300, 300, 0.2, (0, 299)).actor_pixel == (299.0, 299.0)
+    assert RasterGeometry(1, 1, 1.0, (0, 0)).actor_pixel == (0.0, 0.0)

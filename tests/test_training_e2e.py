@@ -81,6 +81,19 @@ def test_geometry_mismatch_is_a_clear_error(tmp_path, dataset):
         cli.trainer.fit(cli.model, datamodule=cli.datamodule)
 
 
+@pytest.mark.parametrize("override", [("resolution", "1.0"), ("height", "48")])
+def test_predict_and_calling_the_task_refuse_another_geometry(tmp_path, dataset, override):
+    # Resolution: the same raster size, told apart by the geometry in meta; size: told apart on every batch.
+    cfg = tiny_config(tmp_path, dataset)
+    cli = cli_main(["--config", str(cfg), f"--model.init_args.model.init_args.{override[0]}", override[1]], run=False)
+    with pytest.raises(ValueError, match="geometry"):
+        cli.trainer.predict(cli.model, datamodule=cli.datamodule)
+    batch = next(iter(cli.datamodule.test_dataloader()))
+    batch = cli.datamodule.on_after_batch_transfer(batch, 0)
+    with pytest.raises(ValueError, match="geometry"):
+        cli.model(batch, num_samples=2)
+
+
 @pytest.mark.slow
 def test_ddp_two_cpu_processes_through_the_cli(tmp_path, dataset):
     cfg = tiny_config(tmp_path, dataset, check_val_every_n_epoch=1)

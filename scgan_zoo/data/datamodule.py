@@ -17,8 +17,12 @@ knows); splitting, shuffling, epoch length and resumption are done here, determi
   in checkpoints): it records the epoch and the batches consumed, and a resumed run skips exactly those
   raw samples before decoding, so it continues the same data stream rather than restarting the epoch.
 * **Evaluation** (val/test/predict) is one ordered pass; the last batch may be short.
-* **Bad data.** A sample or shard that cannot be read or decoded is logged with its shard and key and
-  skipped, and the running count of skipped samples is logged; ``strict=True`` raises instead.
+* **Bad data.** A sample that cannot be decoded, or whose arrays have another dtype or shape than the
+  dataset's (`schema.check_sample_arrays`, shapes from the manifest) or non-finite values, is logged with
+  its shard and key and skipped; a shard that cannot be read to its end (truncated, garbage) is logged
+  and the samples it lost are counted from the manifest. The counts (samples, shards) are shared by
+  the loader's workers and reported once per pass over a split, when it ends. ``strict=True`` raises
+  instead, naming the shard, key and field.
 
 Batches are dicts (see `scgan_zoo.data.schema`). To keep worker-to-main-process traffic small the
 loader yields ``raster`` as uint8 [B, 3, H, W] and ``drivable_dist`` as float16; the datamodule's
@@ -30,6 +34,7 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+import multiprocessing
 import random
 import warnings
 from collections.abc import Iterator
@@ -43,7 +48,7 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from scgan_zoo.data.schema import KEYS, SEGMENT_COLUMNS, TRAINING_KEYS, check_drivable_arrays
+from scgan_zoo.data.schema import KEYS, SEGMENT_COLUMNS, TRAINING_KEYS, SampleShapes, check_drivable_arrays
 from scgan_zoo.data.shards import decode_sample, read_manifest, sample_name
 from scgan_zoo.processes import init_worker
 
@@ -65,6 +70,11 @@ def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
         "raster": torch.from_numpy(np.stack([s["raster"] for s in samples])).permute(0, 3, 1, 2).contiguous()
     }
     for k in ARRAY_KEYS:
+        shapes = [np.shape(s[k]) for s in samples]
+        if len(set(shapes)) > 1:  # samples made elsewhere (decode_sample holds shard data to the manifest)
+            common = max(set(shapes), key=shapes.count)
+            odd = [sample_name(s) for s, sh in zip(samples, shapes, strict=True) if sh != common]
+            raise ValueError(f"collate: {k} has shape {list(common)} in most samples but not in {odd}")
         batch[k] = torch.from_numpy(np.stack([s[k] for s in samples]))
     if "drivable_dist" in samples[0]:
         batch.update(collate_drivable(samples))
@@ -138,9 +148,13 @@ class ShardStream(IterableDataset):
         num_workers: int = 0,
         keys: tuple[str, ...] = KEYS,
         in_memory: bool = False,
+        layout: SampleShapes | None = None,
+        name: str = "?",
     ) -> None:
         if not urls:
             raise ValueError("ShardStream: no shard URLs given")
+        if batch_size < 1:
+            raise ValueError(f"ShardStream: batch_size must be >= 1, got {batch_size}")
         self.urls, self.counts = list(urls), counts
         self.batch_size, self.train = batch_size, train
         self.rank, self.world_size = rank, world_size
@@ -152,9 +166,14 @@ class ShardStream(IterableDataset):
         self.epoch_batches = epoch_batches
         self.num_workers = num_workers  # only used to compute the evaluation length
         self.epoch, self.skip_batches = 0, 0
-        self.skipped = 0
+        self._read_failed, self._current_url = False, "?"
         self.keys = tuple(keys)
         self.in_memory = in_memory
+        self.layout = layout
+        self.name = name
+        # Shared with the DataLoader's workers (inherited when they start): corrupt samples, samples lost
+        # with damaged shards, damaged shards. The main process reports them when a pass ends.
+        self.counts_shared = multiprocessing.get_context().Array("q", 3, lock=True)
         self._raw_cache: dict[int, list[dict[str, Any]]] = {}
         self._decoded_cache: dict[tuple[str, str], dict[str, Any]] = {}
 
@@ -211,11 +230,42 @@ class ShardStream(IterableDataset):
             if yielded == 0:
                 raise RuntimeError(f"no readable samples in shards {[self.urls[i] for i in mine]}")
 
+    def _count(self, corrupt: int = 0, lost: int = 0, shards: int = 0) -> None:
+        with self.counts_shared.get_lock():
+            for j, v in enumerate((corrupt, lost, shards)):
+                self.counts_shared[j] += v
+
+    def skip_counts(self) -> dict[str, int]:
+        """Bad data seen by every worker since the last `reset_skip_counts`."""
+        corrupt, lost, shards = self.counts_shared[:]
+        return {"corrupt_samples": corrupt, "samples_in_damaged_shards": lost, "damaged_shards": shards}
+
+    def reset_skip_counts(self) -> None:
+        with self.counts_shared.get_lock():
+            self.counts_shared[:] = [0, 0, 0]
+
+    def _counted(self, i: int, samples: Iterator[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+        """``samples`` of shard ``i``; a shard that ends before its manifest count, or with a read error,
+        is counted as damaged with the samples it lost."""
+        self._read_failed, self._current_url = False, self.urls[i]
+        n = 0
+        for s in samples:
+            n += 1
+            yield s
+        expected = self.counts[i] if self.counts is not None else None
+        if self._read_failed or (expected is not None and n < expected):
+            lost = max(0, expected - n) if expected is not None else 0
+            self._count(lost=lost, shards=1)
+            log.warning("shard %s: %s of %s samples readable (%s lost)", self.urls[i], n,
+                        expected if expected is not None else "?", lost if expected is not None else "?")
+
     def _shard_samples(self, i: int) -> Iterator[dict[str, Any]]:
         """The raw samples of shard ``i`` (read once and kept with ``in_memory``)."""
         if i in self._raw_cache:
             return iter(self._raw_cache[i])
-        samples = wds.tariterators.tarfile_samples(iter([{"url": self.urls[i]}]), handler=self._handle_read_error)
+        samples = self._counted(
+            i, wds.tariterators.tarfile_samples(iter([{"url": self.urls[i]}]), handler=self._handle_read_error)
+        )
         if not self.in_memory:
             return samples
         kept = [k for k in self.keys] + ["__key__", "__url__"]
@@ -224,10 +274,13 @@ class ShardStream(IterableDataset):
         return iter(self._raw_cache[i])
 
     def _handle_read_error(self, exn: Exception) -> bool:
+        # webdataset appends the URL and the open stream to the exception's args: name the shard once.
+        args = getattr(exn, "args", ()) or (type(exn).__name__,)
+        text = f"{self._current_url}: {args[0] if isinstance(args[0], str) else type(exn).__name__}"
         if self.strict:
-            raise ValueError(f"unreadable shard data (strict=True): {exn}") from exn
-        self.skipped += 1
-        log.warning("skipping unreadable shard data (%d skipped so far in this worker): %s", self.skipped, exn)
+            raise ValueError(f"unreadable shard data (strict=True): {text}") from None
+        self._read_failed = True
+        log.warning("skipping the rest of an unreadable shard: %s", text)
         return True
 
     def _shuffled(self, samples: Iterator[dict[str, Any]], rng: random.Random) -> Iterator[dict[str, Any]]:
@@ -249,15 +302,16 @@ class ShardStream(IterableDataset):
                 yield self._decoded_cache[cache_key]
                 continue
             try:
-                sample = decode_sample(r, self.keys)
-                if self.in_memory:
-                    self._decoded_cache[cache_key] = sample
-                yield sample
+                sample = decode_sample(r, self.keys, self.layout)
             except ValueError as e:
                 if self.strict:
-                    raise
-                self.skipped += 1
-                log.warning("skipping corrupt sample (%d skipped so far in this worker): %s", self.skipped, e)
+                    raise ValueError(f"corrupt sample (strict=True): {e}") from None
+                self._count(corrupt=1)
+                log.warning("skipping corrupt sample: %s", e)
+                continue
+            if self.in_memory:
+                self._decoded_cache[cache_key] = sample
+            yield sample
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
         slot, slots, wid, nw = self._slot()
@@ -313,10 +367,23 @@ class ResumableLoader(DataLoader):
             ds.epoch, ds.skip_batches = self._next_epoch, 0
         self._next_epoch = ds.epoch + 1
         self._consumed, self._exhausted = ds.skip_batches, False
+        ds.reset_skip_counts()
         for batch in super().__iter__():
             self._consumed += 1
             yield batch
         self._exhausted = True
+        self.report_skips()
+
+    def report_skips(self) -> dict[str, int]:
+        """Log (once, for the whole pass and all workers) the bad data this pass skipped; returns the counts."""
+        counts = self.dataset.skip_counts()
+        if any(counts.values()):
+            log.warning(
+                "split %r: skipped %d corrupt samples and %d samples of %d damaged shards in this pass "
+                "(see the warnings above for which; strict=True stops at the first)",
+                self.dataset.name, counts["corrupt_samples"], counts["samples_in_damaged_shards"], counts["damaged_shards"],
+            )
+        return counts
 
     def state_dict(self) -> dict[str, int]:
         if self._resume is not None:  # loaded but not iterated yet
@@ -373,6 +440,11 @@ class TrajectoryDataModule(L.LightningDataModule):
         in_memory: bool = False,
     ) -> None:
         super().__init__()
+        for name, value, low in (("batch_size", batch_size, 1), ("eval_batch_size", eval_batch_size, 1),
+                                 ("num_workers", num_workers, 0), ("shuffle_buffer", shuffle_buffer, 0),
+                                 ("epoch_batches", epoch_batches, 1)):
+            if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < low):
+                raise ValueError(f"TrajectoryDataModule: {name} must be an integer >= {low}, got {value!r}")
         self.save_hyperparameters()
         self.root = Path(root) if root is not None else None
         self.explicit = {"train": train_urls, "val": val_urls, "test": test_urls}
@@ -443,6 +515,8 @@ class TrajectoryDataModule(L.LightningDataModule):
             num_workers=0 if (train and self.in_memory) else self.num_workers,
             keys=KEYS if (self.train_metric_data or not train) else TRAINING_KEYS,
             in_memory=train and self.in_memory,
+            layout=SampleShapes.from_manifest(self.manifest) if self.manifest is not None else None,
+            name=split,
         )
 
     def _loader(self, split: str, train: bool) -> ResumableLoader:

@@ -134,6 +134,76 @@ def check_drivable_arrays(sample: Mapping[str, Any]) -> None:
         )
 
 
+ARRAY_DTYPES: dict[str, tuple[str, ...]] = {
+    "history": ("float32",), "history_valid": ("bool",), "future": ("float32",), "future_valid": ("bool",),
+    "neighbors": ("float32",), "neighbors_valid": ("bool",), "drivable_dist": ("float16",),
+    "drivable_kink_cells": ("int32",), "drivable_kink_segments": ("int16", "int32"), "drivable_segments": ("float32",),
+}
+"""The dtypes each decoded ``.npy`` array may have (key without its extension)."""
+
+
+@dataclass(frozen=True)
+class SampleShapes:
+    """The shapes every sample of one dataset shares: ``None`` where unknown (no manifest to say it).
+
+    ``history_steps`` / ``future_steps`` are the schema's; the rest comes from the manifest's sample
+    config (`from_manifest`). `check_sample_arrays` holds every sample to it, so that one wrong sample is
+    skipped on its own instead of breaking the batch it would be stacked into.
+    """
+
+    history_steps: int = HISTORY_STEPS
+    future_steps: int = FUTURE_STEPS
+    max_neighbors: int | None = None
+    raster_hw: tuple[int, int] | None = None
+    field_hw: tuple[int, int] | None = None
+
+    @classmethod
+    def from_manifest(cls, manifest: Mapping[str, Any]) -> SampleShapes:
+        sample = (manifest.get("write_config") or {}).get("sample") or {}
+        raster, fld = sample.get("raster"), sample.get("drivable_field")
+        return cls(
+            max_neighbors=sample.get("max_neighbors"),
+            raster_hw=(int(raster["height"]), int(raster["width"])) if raster else None,
+            field_hw=(int(fld["height"]), int(fld["width"])) if fld else None,
+        )
+
+
+def check_sample_arrays(sample: Mapping[str, Any], shapes: SampleShapes | None = None) -> None:
+    """Raise ``ValueError`` naming the key unless a decoded sample's arrays have the schema's dtypes and
+    shapes (those of ``shapes`` where it knows them) and hold only finite values.
+
+    Checks the keys present (a training sample lacks the metric keys); the kink arrays' indices are
+    `check_drivable_arrays`'s.
+    """
+    layout = shapes or SampleShapes()
+    for key, dtypes in ARRAY_DTYPES.items():
+        if key not in sample:
+            continue
+        a = np.asarray(sample[key])
+        if a.dtype.name not in dtypes:
+            raise ValueError(f"{key}.npy: dtype {a.dtype.name}, expected {' or '.join(dtypes)}")
+        if a.dtype.kind == "f" and not np.isfinite(a).all():
+            raise ValueError(f"{key}.npy: {int((~np.isfinite(a)).sum())} non-finite values (NaN or inf)")
+    S, T, N = layout.history_steps, layout.future_steps, layout.max_neighbors
+    expected: dict[str, tuple[int | None, ...]] = {
+        "history": (S, STATE_DIM), "history_valid": (S,), "future": (T, 2), "future_valid": (T,),
+        "neighbors": (N, S, STATE_DIM), "neighbors_valid": (N, S),
+        "drivable_dist": layout.field_hw or (None, None),
+    }
+    if "raster" in sample:
+        expected["raster"] = (*(layout.raster_hw or (None, None)), 3)
+    if "neighbors" in sample and N is None:  # the two neighbour arrays must at least agree
+        expected["neighbors_valid"] = (np.shape(sample["neighbors"])[0], S)
+    for key, shape in expected.items():
+        if key not in sample:
+            continue
+        got = np.shape(sample[key])
+        if len(got) != len(shape) or any(w is not None and g != w for g, w in zip(got, shape, strict=True)):
+            want = "[" + ", ".join("*" if w is None else str(w) for w in shape) + "]"
+            ext = ".png" if key == "raster" else ".npy"
+            raise ValueError(f"{key}{ext}: shape {list(got)}, expected {want}")
+
+
 def default_drivable_field() -> RasterGeometry:
     """Distance-field grid: 100 m ahead, 50 m behind, 50 m to each side, 0.5 m cells."""
     return RasterGeometry(height=300, width=200, resolution=0.5, origin=(100, 100))

@@ -20,6 +20,7 @@ import io
 import json
 import logging
 import multiprocessing
+import shutil
 import tarfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -31,7 +32,14 @@ import cv2
 import numpy as np
 import shapely
 
-from scgan_zoo.data.schema import KEYS, SCHEMA_VERSION, SampleConfig, check_drivable_arrays
+from scgan_zoo.data.schema import (
+    KEYS,
+    SCHEMA_VERSION,
+    SampleConfig,
+    SampleShapes,
+    check_drivable_arrays,
+    check_sample_arrays,
+)
 from scgan_zoo.io import atomic_path, atomic_write_bytes, remove_stale_temps
 from scgan_zoo.processes import init_worker, terminate_pool
 from scgan_zoo.scene import Scene
@@ -75,11 +83,25 @@ def sample_name(sample: Mapping[str, Any]) -> str:
     return f"{sample.get('__url__', '?')}:{sample.get('__key__', '?')}"
 
 
-def decode_sample(raw: dict[str, Any], keys: tuple[str, ...] = KEYS) -> dict[str, Any]:
+def _load_npy(data: bytes, key: str) -> np.ndarray:
+    """One ``.npy`` member; never unpickles (a member that would need it is rejected as corrupt)."""
+    try:
+        return np.load(io.BytesIO(data), allow_pickle=False)
+    except ValueError as e:
+        # numpy's own text for object arrays suggests allow_pickle=True, which would run arbitrary code.
+        why = "it would need unpickling, which is never done" if "pickle" in str(e) else str(e)
+        raise ValueError(f"{key}: not a plain numeric .npy array ({why})") from None
+    except Exception as e:  # noqa: BLE001 - truncated or random bytes
+        raise ValueError(f"{key}: not a readable .npy array ({type(e).__name__})") from None
+
+
+def decode_sample(raw: dict[str, Any], keys: tuple[str, ...] = KEYS, layout: SampleShapes | None = None) -> dict[str, Any]:
     """WebDataset raw dict (bytes per key) -> arrays. Raises ``ValueError`` naming the sample and key.
 
     ``keys``: the keys to decode (all of the schema by default; `schema.TRAINING_KEYS` skips what only
-    the metrics read). Keys outside it are neither required nor decoded.
+    the metrics read). Keys outside it are neither required nor decoded. Every array is checked for its
+    dtype, shape (against ``layout``, the dataset's shapes, where given) and finite values
+    (`schema.check_sample_arrays`).
     """
     name = sample_name(raw)
     missing = [k for k in keys if k not in raw]
@@ -93,10 +115,14 @@ def decode_sample(raw: dict[str, Any], keys: tuple[str, ...] = KEYS) -> dict[str
         out["raster"] = img[..., ::-1]
         for k in keys:
             if k.endswith(".npy"):
-                out[k[:-4]] = np.load(io.BytesIO(raw[k]), allow_pickle=False)
+                out[k[:-4]] = _load_npy(raw[k], k)
         if "drivable.wkb" in keys:
             out["drivable"] = bytes(raw["drivable.wkb"])
-        out["meta"] = json.loads(raw["meta.json"])
+        try:
+            out["meta"] = json.loads(raw["meta.json"])
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"meta.json: not valid JSON ({e})") from None
+        check_sample_arrays(out, layout)
         if "drivable_dist.npy" in keys:
             check_drivable_arrays(out)
     except Exception as e:  # noqa: BLE001 - re-raised with the sample's name
@@ -211,6 +237,38 @@ def _run_job(job: ShardJob, out: str, load_scene: SceneLoader, cfg: WriteConfig)
     return {"split": job.split, "name": job.name, **stats}
 
 
+def human_bytes(n: float) -> str:
+    """``1.2 GB``, ``340 MB``, ``12 kB``: decimal units, for messages."""
+    for unit, size in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{int(n)} B"
+
+
+class InsufficientDiskError(OSError):
+    """The dataset being written would not fit on the free disk space of its folder."""
+
+
+def check_space(out: Path, measured: ShardJob, result: dict[str, Any], todo: Sequence[ShardJob], workers: int,
+                say: Callable[[str], None], margin: float = 0.9) -> None:
+    """Extrapolate the size and time of ``todo`` from one written shard (per scene); report them and raise
+    `InsufficientDiskError` if the rest needs more than ``margin`` of the free space at ``out``."""
+    per_scene = (Path(out) / measured.split / f"{measured.name}.tar").stat().st_size / max(1, len(measured.scene_refs))
+    scenes = sum(len(j.scene_refs) for j in todo)
+    need = per_scene * scenes
+    seconds = result["seconds"] / max(1, len(measured.scene_refs)) * scenes / max(1, min(workers, len(todo)))
+    free = shutil.disk_usage(out).free
+    say(f"the remaining {len(todo)} shards ({scenes} scenes) need about {human_bytes(need)} and "
+        f"{seconds / 60:.1f} min with {max(1, workers)} worker(s), measured on the first shard; {human_bytes(free)} free")
+    if need > margin * free:
+        raise InsufficientDiskError(
+            f"{out}: the dataset needs about {human_bytes(need)} more but only {human_bytes(free)} are free there. "
+            "Write fewer scenes (`data synth --scenes N`, or `--data.synthetic.scenes N` for fit), a smaller raster "
+            "or distance field, or choose a folder on a larger disk (`--out`, `--data.root`); the shards written so "
+            "far are kept and a rerun with the same settings resumes."
+        )
+
+
 def shard_done(out: Path, job: ShardJob) -> bool:
     folder = Path(out) / job.split
     return (folder / f"{job.name}.tar").is_file() and (folder / f"{job.name}.json").is_file()
@@ -229,6 +287,11 @@ def write_dataset(
 
     ``load_scene(ref)`` turns a scene reference (a seed, a path) into a `Scene`; it must be
     picklable when ``workers > 1``. Finished shards of an earlier run with the same plan are kept.
+
+    With more than one shard to write, the first one is written in this process and measured: the
+    expected size and time of the rest are reported (`progress`), and a dataset that would not fit on
+    the free disk is refused (`InsufficientDiskError`, the measured shard is kept for a resume) before
+    anything more is written.
     """
     out = Path(out)
     manifest_path = out / "manifest.json"
@@ -255,6 +318,12 @@ def write_dataset(
     say = progress or (lambda msg: log.info(msg))
     say(f"{len(jobs)} shards planned, {len(jobs) - len(todo)} already done, writing {len(todo)}")
     t0 = time.perf_counter()
+    total, offset = len(todo), 0
+    if len(todo) > 1:
+        first, todo, offset = todo[0], todo[1:], 1
+        r = _run_job(first, str(out), load_scene, config)
+        say(f"[1/{total}] {r['split']}/{r['name']}: {r['samples']} samples")
+        check_space(out, first, r, todo, workers, say)
     if workers > 1 and len(todo) > 1:
         # Workers die with this process and leave Ctrl-C to it (scgan_zoo.processes); on any exception
         # here, KeyboardInterrupt included, the pool is stopped at once and the workers' partial shards
@@ -262,8 +331,8 @@ def write_dataset(
         pool = multiprocessing.Pool(processes=workers, initializer=init_worker)
         try:
             run = functools.partial(_run_job, out=str(out), load_scene=load_scene, cfg=config)
-            for k, r in enumerate(pool.imap(run, todo), 1):
-                say(f"[{k}/{len(todo)}] {r['split']}/{r['name']}: {r['samples']} samples")
+            for k, r in enumerate(pool.imap(run, todo), 1 + offset):
+                say(f"[{k}/{total}] {r['split']}/{r['name']}: {r['samples']} samples")
             pool.close()
             pool.join()
         except BaseException:
@@ -272,9 +341,9 @@ def write_dataset(
                 remove_stale_temps(out / split)
             raise
     else:
-        for k, j in enumerate(todo, 1):
+        for k, j in enumerate(todo, 1 + offset):
             r = _run_job(j, str(out), load_scene, config)
-            say(f"[{k}/{len(todo)}] {r['split']}/{r['name']}: {r['samples']} samples")
+            say(f"[{k}/{total}] {r['split']}/{r['name']}: {r['samples']} samples")
     elapsed = time.perf_counter() - t0
 
     manifest = {**plan_info, "complete": True, "splits": {}, "seconds_this_run": elapsed}

@@ -627,13 +627,16 @@ def _parse_lane(entry: dict, key: str, path: Path, report: MapReport) -> tuple[L
     for side in ("left_neighbor_id", "right_neighbor_id"):
         value = entry.get(side)
         neighbors[side] = None if value is None else _lane_id(value, path, f"{where}.{side}")
+    is_intersection = entry["is_intersection"]
+    if not isinstance(is_intersection, (bool, np.bool_)):  # "false" (a string) would be truthy
+        raise ScenarioError(path, f"expected true or false, got {is_intersection!r}", f"{where}.is_intersection")
     lane = LaneSegment(
         id=lane_id,
         centerline=centerline,
         left_boundary=left,
         right_boundary=right,
         lane_type=lane_type.upper(),
-        is_intersection=bool(entry["is_intersection"]),
+        is_intersection=bool(is_intersection),
         successors=_lane_ids(entry, "successors", path, where),
         predecessors=_lane_ids(entry, "predecessors", path, where),
         left_neighbor=neighbors["left_neighbor_id"],

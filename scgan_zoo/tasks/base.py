@@ -32,7 +32,8 @@ class ForecastTask(LightningModule):
         self.test_metrics = metrics.clone(prefix="test/")
 
     def forward(self, batch: dict[str, Any], num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
-        """Sample ``[B, K, T, 2]`` trajectories (actor frame, metres)."""
+        """Sample ``[B, K, T, 2]`` trajectories (actor frame, metres); refuses rasters of another geometry."""
+        self._check_geometry(batch)
         return self.model.generator(batch, num_samples=num_samples, noise=noise)
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
@@ -58,10 +59,18 @@ class ForecastTask(LightningModule):
         self.log(f"{prefix}min20_over_mean3", ratio, on_step=False, on_epoch=True)
 
     def _check_geometry(self, batch: dict[str, Any]) -> None:
-        """Fail clearly if the data's raster geometry is not the model's (once per run)."""
+        """Fail clearly if the data's raster geometry is not the model's: the raster's size on every batch,
+        the geometry stored in ``meta`` (resolution and origin too) on the first one."""
+        model_geometry = getattr(self.model, "geometry", None)
+        raster = batch.get("raster") if hasattr(batch, "get") else None
+        if model_geometry is not None and torch.is_tensor(raster) and raster.dim() == 4:
+            if tuple(raster.shape[-2:]) != (model_geometry.height, model_geometry.width):
+                raise ValueError(
+                    f"{type(self).__name__}: the batch's raster is {tuple(raster.shape[-2:])} pixels but the model's "
+                    f"geometry is {model_geometry}; use data written with that geometry"
+                )
         if getattr(self, "_geometry_checked", False):
             return
-        model_geometry = getattr(self.model, "geometry", None)
         meta = batch.get("meta") or [{}]
         data_geometry = meta[0].get("raster_geometry") if isinstance(meta[0], dict) else None
         if model_geometry is not None and data_geometry is not None:
@@ -102,6 +111,7 @@ class ForecastTask(LightningModule):
         ``actor_id`` (lists of str), ``timestep`` int64 ``[B]`` (-1 where ``meta`` has none), and
         ``origin_world [B, 2]`` / ``heading_world [B]`` (float64) when every ``meta`` has them.
         """
+        self._check_geometry(batch)
         with seeded_rng(self.device, self._eval_seed(batch_idx)):
             samples = self.model.generator(batch, num_samples=self.hparams.predict_samples)
         return prediction_output(samples, batch)

@@ -327,3 +327,25 @@ def write_dataset_skip_bad(out: Path) -> dict:
     wc = WriteConfig(sample=cfg.sample_config(), scenes_per_shard=cfg.scenes_per_shard,
                      time_stride=cfg.time_stride, skip_bad=True)
     return write_dataset(out, refs, SyntheticSceneLoader(cfg.seed, cfg.world), wc, {"kind": "test"})
+
+
+def test_size_and_time_are_estimated_and_a_dataset_too_big_for_the_disk_is_refused(tmp_path, monkeypatch) -> None:
+    from collections import namedtuple
+
+    from scgan_zoo.data import shards
+    from scgan_zoo.data.build import SynthDatasetConfig, write_synthetic_dataset
+
+    cfg = SynthDatasetConfig(scenes=6, seed=2, scenes_per_shard=1, time_stride=20, raster_height=16, raster_width=16,
+                             raster_resolution=4.0, raster_origin=(3, 8), field_height=20, field_width=16,
+                             field_resolution=5.0, field_origin=(8, 8), max_neighbors=2)
+    said: list[str] = []
+    Usage = namedtuple("Usage", "total used free")
+    monkeypatch.setattr(shards.shutil, "disk_usage", lambda p: Usage(10**6, 0, 10**4))  # 10 kB free
+    with pytest.raises(shards.InsufficientDiskError, match=r"needs about .* more but only 10 kB are free"):
+        write_synthetic_dataset(tmp_path / "d", cfg, progress=said.append)
+    assert any("the remaining 5 shards (5 scenes) need about" in m for m in said)
+    assert len(list((tmp_path / "d").glob("*/shard-*.tar"))) == 1  # only the measured shard, kept for a resume
+    monkeypatch.undo()
+    said.clear()
+    m = write_synthetic_dataset(tmp_path / "d", cfg, progress=said.append)
+    assert m["complete"] and "1 already done, writing 5" in said[0]

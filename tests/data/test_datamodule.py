@@ -38,7 +38,7 @@ def test_training_batches_leave_the_metric_data_undecoded(dataset, monkeypatch):
     import scgan_zoo.data.datamodule as dmod
 
     real = dmod.decode_sample
-    monkeypatch.setattr(dmod, "decode_sample", lambda raw, keys: decoded.append(keys) or real(raw, keys))
+    monkeypatch.setattr(dmod, "decode_sample", lambda raw, keys, *a: decoded.append(keys) or real(raw, keys, *a))
     dm = TrajectoryDataModule(root=str(dataset), batch_size=4, num_workers=0)
     train = next(iter(dm.train_dataloader()))
     assert not any(k.startswith("drivable") for k in train) and len(train["meta"]) == 4
@@ -152,8 +152,12 @@ def test_corrupt_sample_and_shard_skipped_and_counted(dataset, caplog):
     with caplog.at_level(logging.WARNING):
         batches = list(stream)
     n = len(keys_of(batches))
-    assert 0 < n < 5 and stream.skipped >= 2
-    assert "shard-000001.tar" in caplog.text and "skipped so far" in caplog.text
+    counts = stream.skip_counts()
+    assert 0 < n < 5 and counts["damaged_shards"] == 2
+    # Counted from the manifest, not "1 skipped": the truncation cut one member short (a corrupt sample),
+    # the rest of both shards is lost.
+    assert counts["samples_in_damaged_shards"] + counts["corrupt_samples"] == 9 - n
+    assert "shard-000001.tar" in caplog.text and "4 lost" in caplog.text
     strict = TrajectoryDataModule(root=str(dataset), batch_size=2, num_workers=0, strict=True)
     with pytest.raises(ValueError, match=r"shard-00000[01]\.tar"):
         list(strict.make_stream("val", train=False))
@@ -172,7 +176,8 @@ def test_sample_with_candidate_rows_outside_its_table_skipped_or_strict_error(da
     with caplog.at_level(logging.WARNING):
         keys = keys_of(list(stream))
     bad_key = encode_sample(bad)["__key__"]
-    assert len(keys) == 8 and stream.skipped == 1 and ("val0", "2") not in keys and ("val0", "3") in keys
+    assert len(keys) == 8 and stream.skip_counts()["corrupt_samples"] == 1
+    assert ("val0", "2") not in keys and ("val0", "3") in keys
     assert bad_key in caplog.text and "drivable_kink_segments must hold" in caplog.text
     strict = TrajectoryDataModule(root=str(dataset), batch_size=2, num_workers=0, strict=True)
     with pytest.raises(ValueError, match=rf"shard-000000\.tar:{bad_key}: drivable_kink_segments must hold"):
@@ -282,3 +287,96 @@ def test_collate_drivable_rejects_candidate_rows_outside_the_sample(row):
         collate_drivable([sample])
     ok = {**sample, "drivable_kink_segments": np.array([[-1, -1, -1, -1], [1, 1, 1, 1]], np.int16)}
     assert collate_drivable([ok])["drivable_kink_segments"][0, 1].tolist() == [-1, -1, -1, -1]
+
+
+def _write_val_shard_with(dataset, change) -> str:
+    """Rewrite val shard 0 with sample 2 changed by ``change(sample)``; returns that sample's key."""
+    samples = [fake_sample("val0", a, 10) for a in range(5)]
+    change(samples[2])
+    write_shard(dataset / "val" / "shard-000000.tar", (encode_sample(s) for s in samples))
+    return encode_sample(samples[2])["__key__"]
+
+
+def _set(key, value):
+    def change(s):
+        s[key] = value(s[key]) if callable(value) else value
+    return change
+
+
+@pytest.mark.parametrize(("change", "field", "message"), [
+    (_set("future", lambda a: np.where(np.arange(8)[:, None] == 3, np.nan, a).astype(np.float32)), "future.npy", "2 non-finite values"),
+    (_set("history", lambda a: a.astype(np.float64)), "history.npy", "dtype float64, expected float32"),
+    (_set("neighbors", lambda a: a[:1]), "neighbors.npy", r"shape \[1, 5, 6\], expected \[2, 5, 6\]"),
+    (_set("future_valid", lambda a: a[:6]), "future_valid.npy", r"shape \[6\], expected \[8\]"),
+    (_set("raster", lambda a: a[:8]), "raster.png", r"shape \[8, 16, 3\], expected \[16, 16, 3\]"),
+])
+def test_wrong_dtype_shape_or_non_finite_sample_is_skipped_or_named(dataset, caplog, change, field, message):
+    # The fake manifest gains the sample config a written dataset has (neighbour count, raster size).
+    import json
+
+    m = json.loads((dataset / "manifest.json").read_text())
+    m["write_config"] = {"sample": {"max_neighbors": 2, "raster": RASTER.to_dict(), "drivable_field": FIELD.to_dict()}}
+    (dataset / "manifest.json").write_text(json.dumps(m))
+    bad_key = _write_val_shard_with(dataset, change)
+    dm = TrajectoryDataModule(root=str(dataset), batch_size=2, num_workers=0)
+    with caplog.at_level(logging.WARNING):
+        batches = list(dm.val_dataloader())
+    assert len(keys_of(batches)) == 8 and ("val0", "2") not in keys_of(batches)  # the batch survives, one sample less
+    assert f"{bad_key}: {field}" in caplog.text
+    assert "skipped 1 corrupt samples" in caplog.text
+    strict = TrajectoryDataModule(root=str(dataset), batch_size=2, num_workers=0, strict=True)
+    with pytest.raises(ValueError, match=rf"shard-000000\.tar:{bad_key}: {field}: {message}"):
+        list(strict.make_stream("val", train=False))
+
+
+def test_random_bytes_in_a_npy_never_suggest_unpickling(dataset, caplog):
+    from scgan_zoo.data.shards import decode_sample
+
+    raw = {**encode_sample(fake_sample("x", 0, 1)), "history.npy": b"\x93NUMPY" + bytes(range(200))}
+    with pytest.raises(ValueError, match="history.npy: not a") as err:
+        decode_sample(raw)
+    assert "allow_pickle" not in str(err.value)
+    import pickle
+
+    raw["history.npy"] = _npy_bytes(np.array([{"a": 1}], dtype=object))
+    with pytest.raises(ValueError, match="history.npy: not a plain numeric .npy array") as err:
+        decode_sample(raw)
+    assert "allow_pickle" not in str(err.value) and pickle is not None
+
+
+def _npy_bytes(a: np.ndarray) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, a, allow_pickle=True)
+    return buf.getvalue()
+
+
+def test_skips_are_counted_over_workers_and_reported_once_per_pass(dataset, caplog):
+    for i in range(2):  # one corrupt sample in each val shard: two workers, one each
+        samples = [fake_sample(f"val{i}", a, 10) for a in range(5 - i)]
+        samples[1]["future"] = np.full((8, 2), np.nan, np.float32)
+        write_shard(dataset / "val" / f"shard-00000{i}.tar", (encode_sample(s) for s in samples))
+    dm = TrajectoryDataModule(root=str(dataset), batch_size=2, num_workers=2)
+    with caplog.at_level(logging.WARNING):
+        n = len(keys_of(list(dm.val_dataloader())))
+    assert n == 7
+    summaries = [r.getMessage() for r in caplog.records if r.getMessage().startswith("split 'val'")]
+    assert summaries == ["split 'val': skipped 2 corrupt samples and 0 samples of 0 damaged shards in this pass "
+                         "(see the warnings above for which; strict=True stops at the first)"]
+
+
+def test_strict_error_is_one_message_not_a_tuple(dataset):
+    (dataset / "val" / "shard-000001.tar").write_bytes(b"not a tar file at all" * 10)
+    strict = TrajectoryDataModule(root=str(dataset), batch_size=2, num_workers=0, strict=True)
+    with pytest.raises(ValueError) as err:
+        list(strict.make_stream("val", train=False))
+    text = str(err.value)
+    assert "shard-000001.tar" in text and "('" not in text and text.count("shard-000001.tar") == 1
+
+
+@pytest.mark.parametrize(("option", "value"), [("batch_size", 0), ("batch_size", -1), ("eval_batch_size", 0),
+                                               ("num_workers", -1), ("epoch_batches", 0)])
+def test_bad_loader_sizes_fail_at_construction(dataset, option, value):
+    with pytest.raises(ValueError, match=f"{option} must be an integer"):
+        TrajectoryDataModule(root=str(dataset), **{option: value})

@@ -560,6 +560,9 @@ def test_centerline_between_curved_boundaries() -> None:
             "lane_segments[1].left_lane_boundary",
         ),
         (lambda m: m["lane_segments"]["4"].pop("lane_type"), "lane_segments[4].lane_type"),
+        # a string "false" is truthy: it must not load as an intersection lane
+        (lambda m: m["lane_segments"]["2"].update(is_intersection="false"), "lane_segments[2].is_intersection"),
+        (lambda m: m["lane_segments"]["2"].update(is_intersection=0), "lane_segments[2].is_intersection"),
     ],
 )
 def test_bad_map_raises_naming_file_and_field(tmp_path: Path, mutate, needle: str) -> None:
