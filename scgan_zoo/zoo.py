@@ -1,7 +1,7 @@
 """Pretrained zoo checkpoints (timm-style ``<model>.<tag>`` names), verified by SHA-256.
 
     from scgan_zoo.zoo import list_pretrained, load_pretrained
-    task = load_pretrained("scgan_l2.quickstart_synth")      # a TrajectoryGAN in eval mode
+    task = load_pretrained("scgan.quickstart_l2_synth")      # a TrajectoryGAN in eval mode
     samples = task(batch, num_samples=20)                      # [B, 20, 8, 2]
 
 A checkpoint file holds the model weights and the full training config (as ``python -m scgan_zoo fit``
@@ -134,22 +134,23 @@ def main(argv: list[str] | None = None) -> None:
 register_pretrained(PretrainedCfg(
     name="scgan.quickstart_l2_synth",
     file="scgan.quickstart_l2_synth.ckpt",
-    sha256="88bc4fe0919a49e3e8387dce6f0f823fb2e2d4ed3a67c4fd946d2095e4bde1ad",
+    sha256="dfcf54ac8fd357c920350f57c7ee0f5af36a91dcbec22bbef7d470c2d76b07e3",
     task="scgan_zoo.tasks.TrajectoryGAN",
     trained_on="the built-in synthetic world as configs/quickstart.yaml writes it (36 scenes, seed 0; "
-               "64 x 64 raster at 1 m/px), 2-core CPU",
-    config="configs/quickstart.yaml with --trainer.max_steps 450",
+               "64 x 64 raster at 1 m/px), 2-core CPU, one thread",
+    config="configs/quickstart.yaml with --trainer.max_steps 450 --data.num_workers 0",
     generator_steps=450,
     # test split (4 scenes, 435 samples), 20 samples per actor, measured with this file
-    # (`python -m scgan_zoo test --config configs/quickstart.yaml --ckpt_path <file>`; the same with
-    # schema-1 and schema-2 data: the quickstart's 1 m field sends its kink cells to the exact path)
+    # (`python -m scgan_zoo test --config configs/quickstart.yaml --ckpt_path <file> --data.num_workers 0`)
     metrics={
-        "l2_mean3_avg": 2.132, "l2_mean3_final": 5.181, "ord_mean3_avg": 0.106, "ord_mean3_final": 0.354,
-        "orfp_mean3_avg": 6.93, "orfp_mean3_final": 17.78, "l2_min3_avg": 1.724, "l2_min3_final": 4.324,
-        "l2_min20_avg": 1.395, "l2_min20_final": 3.471,
+        "l2_mean3_avg": 1.827, "l2_mean3_final": 4.510, "ord_mean3_avg": 0.077, "ord_mean3_final": 0.311,
+        "orfp_mean3_avg": 5.90, "orfp_mean3_final": 18.70, "l2_min3_avg": 1.406, "l2_min3_final": 3.371,
+        "l2_min20_avg": 1.071, "l2_min20_final": 2.419, "spread20_final": 1.583, "min20_over_mean3": 0.586,
     },
     notes="A small SC-GAN-l2 (variety loss 10, K 3) for trying the API on CPU, not a paper-size model: "
-          "it expects the quickstart's 64 x 64 rasters at 1 m/px.",
+          "it expects the quickstart's 64 x 64 rasters at 1 m/px. Trained with the zoo's defaults that are not "
+          "in the paper (input scales, full-map critic head, constant-velocity residual output, noise at every "
+          "decoder layer; see the model card).",
 ))
 
 

@@ -156,7 +156,8 @@ def test_fit_validate_predict_on_real_data(av2_data: Path, tmp_path: Path) -> No
     val = run("validate", "--config", str(cfg_path), "--ckpt_path", str(last))
     assert any(k in val.stdout for k in val_keys), val.stdout[-2000:]
 
-    run("predict", "--config", str(cfg_path), "--ckpt_path", str(last))
+    pred = run("predict", "--config", str(cfg_path), "--ckpt_path", str(last))
+    assert f"prediction files in {(runs / 'pred').resolve()}" in pred.stdout  # says where it wrote
     preds = read_predictions(runs / "pred")
     n_val = read_manifest(av2_data)["splits"]["val"]["samples"]
     assert preds["samples"].shape == (n_val, 3, 8, 2) and preds["samples"].dtype == np.float32

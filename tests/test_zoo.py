@@ -65,3 +65,13 @@ def test_shipped_checkpoints_load_and_match_their_card(name):
     with torch.no_grad():
         assert task(batch, num_samples=20).shape == (2, 20, 8, 2)
     assert cfg.generator_steps > 0 and cfg.metrics
+
+
+def test_names_in_the_docs_are_registered():
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for text in (zoo.__doc__, readme):
+        for name in re.findall(r"load_pretrained\(\"([^\"]+)\"\)", text):
+            assert name in zoo.PRETRAINED, name

@@ -56,7 +56,8 @@ class ForecastTask(LightningModule):
         if not (mean3.update_called and min20.update_called):
             return
         ratio = min20.compute() / mean3.compute().clamp_min(1e-9)
-        self.log(f"{prefix}min20_over_mean3", ratio, on_step=False, on_epoch=True)
+        # Already global (the metrics synchronize in compute); the sync keeps Lightning's DDP check quiet.
+        self.log(f"{prefix}min20_over_mean3", ratio, on_step=False, on_epoch=True, sync_dist=True)
 
     def _check_geometry(self, batch: dict[str, Any]) -> None:
         """Fail clearly if the data's raster geometry is not the model's: the raster's size on every batch,

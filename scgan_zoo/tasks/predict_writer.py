@@ -142,6 +142,13 @@ class PredictionWriter(BasePredictionWriter):
                 p.unlink(missing_ok=True)
         trainer.strategy.barrier("PredictionWriter.on_predict_start")
 
+    def on_predict_end(self, trainer: Trainer, pl_module: LightningModule) -> None:
+        """Say where the predictions went (rank zero; its own count, the other ranks write beside it)."""
+        if trainer.is_global_zero:
+            files = len(list(self.output_dir.glob("predictions_*.npz")))
+            print(f"PredictionWriter: {files} prediction files in {self.output_dir.resolve()} "
+                  f"(load them with scgan_zoo.tasks.read_predictions)", flush=True)
+
     def write_on_batch_end(
         self,
         trainer: Trainer,
