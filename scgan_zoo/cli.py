@@ -7,8 +7,11 @@ the data is `TrajectoryDataModule`. ``data synth`` / ``data av2`` write WebDatas
 
 from __future__ import annotations
 
+import logging
 import sys
+import warnings
 from pathlib import Path
+from typing import Any
 
 from jsonargparse import ActionConfigFile, ArgumentParser
 
@@ -72,6 +75,23 @@ def data_main(argv: list[str]) -> None:
     print(f"wrote {out}: samples per split {counts}")
 
 
+class _QuietLightningNotes(logging.Filter):
+    """Drops Lightning's advertising tips and the note that our own progress bar replaces the default one
+    (`TrajectoryGAN.configure_callbacks`): the first lines a user sees should be about their run."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        msg = record.getMessage()
+        if msg.startswith("\N{ELECTRIC LIGHT BULB} Tip:"):
+            return False
+        return not (msg.startswith("The following callbacks returned in `LightningModule.configure_callbacks` will "
+                                   "override existing callbacks passed to Trainer:") and msg.rstrip().endswith("TQDMProgressBar"))
+
+
+def _one_process(trainer_cfg: Any) -> bool:
+    devices, nodes = trainer_cfg.get("devices"), trainer_cfg.get("num_nodes") or 1
+    return str(devices) in ("1", "[0]") and int(nodes) == 1
+
+
 def cli_main(args: list[str] | None = None, run: bool = True):
     """The LightningCLI (fit/validate/test/predict); returns the CLI object."""
     import lightning as L
@@ -79,20 +99,46 @@ def cli_main(args: list[str] | None = None, run: bool = True):
 
     from scgan_zoo.data import TrajectoryDataModule
 
-    return LightningCLI(
+    class ZooCLI(LightningCLI):
+        def instantiate_trainer(self, **kwargs: Any) -> L.Trainer:
+            # The GAN configs name the strategy DDP needs (unused parameters per loss), so that
+            # `--trainer.devices N` just works; with one process DDP is pointless and only prints its set-up.
+            cfg = self.config_init[self.subcommand]["trainer"] if self.subcommand else self.config_init["trainer"]
+            if _one_process(cfg) and cfg.get("strategy") == "ddp_find_unused_parameters_true":
+                kwargs.setdefault("strategy", "auto")
+            return super().instantiate_trainer(**kwargs)
+
+
+    # A one-line usage: on a bad value, argparse prints the usage before the error, and the full one
+    # (every option of the trainer, model and data) buried the error under ~60 lines.
+    sub = {cmd: {"usage": f"python -m scgan_zoo {cmd} --config FILE [--SECTION.KEY VALUE ...]  "
+                          f"(every option: python -m scgan_zoo {cmd} --help)"}
+           for cmd in ("fit", "validate", "test", "predict")}
+    return ZooCLI(
         L.LightningModule,
         TrajectoryDataModule,
         subclass_mode_model=True,
         save_config_kwargs={"overwrite": True},
         parser_kwargs={"prog": "python -m scgan_zoo", "description": "scgan_zoo: train, evaluate and run trajectory prediction models "
-                       "(SC-GAN and its baselines). Use `python -m scgan_zoo data --help` to write datasets."},
+                       "(SC-GAN and its baselines). Use `python -m scgan_zoo data --help` to write datasets.", **sub},
         args=args,
         run=run,
         auto_configure_optimizers=False,
     )
 
 
+def quiet_lightning() -> None:
+    """For the command line only (a process of its own): drop Lightning's tips and notes that are not about the
+    run (`_QuietLightningNotes`) and a deprecation warning Lightning's own code raises under this torch."""
+    quiet = _QuietLightningNotes()
+    for name in ("lightning.pytorch.utilities.rank_zero", "lightning.pytorch"):
+        logging.getLogger(name).addFilter(quiet)
+    warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated",
+                            module="lightning.pytorch.utilities._pytree")
+
+
 def main(argv: list[str] | None = None) -> None:
+    quiet_lightning()
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] == "data":
         data_main(args[1:])

@@ -172,3 +172,41 @@ def test_data_options_accept_hyphens():
 
     assert _underscore_options(["av2", "--skip-bad", "true", "--split-map={a: b}", "--out", "x-y"]) == [
         "av2", "--skip_bad", "true", "--split_map={a: b}", "--out", "x-y"]
+
+
+def test_a_bad_config_value_is_named_in_a_short_error(tmp_path: Path) -> None:
+    out = subprocess.run([sys.executable, "-m", "scgan_zoo", "fit", "--config", str(REPO / "configs" / "quickstart.yaml"),
+                          "--model.init_args.n_critic", "abc"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert out.returncode != 0
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) <= 20, out.stderr  # the full usage (~60 lines) no longer buries the error
+    assert any("n_critic" in x for x in lines) and any("abc" in x for x in lines)
+
+
+def test_one_process_runs_without_ddp_and_several_with_the_gan_strategy(tmp_path: Path) -> None:
+    from lightning.pytorch.strategies import DDPStrategy, SingleDeviceStrategy
+
+    from scgan_zoo.cli import cli_main
+
+    base = ["--config", str(REPO / "configs" / "quickstart.yaml"), "--trainer.default_root_dir", str(tmp_path),
+            "--trainer.logger", "false", "--trainer.accelerator", "cpu"]
+    assert isinstance(cli_main(base, run=False).trainer.strategy, SingleDeviceStrategy)
+    ddp = cli_main([*base, "--trainer.devices", "2"], run=False).trainer.strategy
+    assert isinstance(ddp, DDPStrategy) and ddp._ddp_kwargs.get("find_unused_parameters") is True
+
+
+def test_lightning_tips_and_our_progress_bar_note_are_filtered_only() -> None:
+    import logging
+
+    from scgan_zoo.cli import _QuietLightningNotes
+
+    def record(msg: str) -> logging.LogRecord:
+        return logging.LogRecord("lightning.pytorch", logging.INFO, __file__, 1, msg, None, None)
+
+    keep = _QuietLightningNotes().filter
+    assert not keep(record("\N{ELECTRIC LIGHT BULB} Tip: For seamless cloud logging, try installing litlogger"))
+    assert not keep(record("The following callbacks returned in `LightningModule.configure_callbacks` will override "
+                           "existing callbacks passed to Trainer: TQDMProgressBar"))
+    assert keep(record("The following callbacks returned in `LightningModule.configure_callbacks` will override "
+                       "existing callbacks passed to Trainer: ModelCheckpoint"))
+    assert keep(record("`Trainer.fit` stopped: `max_steps=1` reached."))

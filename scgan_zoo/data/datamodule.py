@@ -488,7 +488,12 @@ class TrajectoryDataModule(L.LightningDataModule):
             self.manifest = read_manifest(self.root)
         info = self.manifest["splits"].get(split)
         if info is None or not info["shards"]:
-            raise ValueError(f"{self.root / 'manifest.json'}: split {split!r} has no shards")
+            have = {k: v.get("samples", 0) for k, v in self.manifest["splits"].items() if v.get("shards")}
+            hint = ""
+            if self.manifest.get("source", {}).get("kind") == "av2":
+                hint = ("; an Argoverse 2 folder without train/val/test subfolders goes into one split: convert it "
+                        "with `data av2 --split hash` (split by scenario id) or name the splits with --split-map")
+            raise ValueError(f"{self.root / 'manifest.json'}: split {split!r} has no shards (samples per split: {have}){hint}")
         shards = [s for s in info["shards"] if s["samples"] > 0] or info["shards"]
         return [str(self.root / split / s["name"]) for s in shards], [s["samples"] for s in shards]
 

@@ -195,6 +195,16 @@ def test_missing_and_incomplete_dataset_errors(tmp_path):
         TrajectoryDataModule(root=str(tmp_path)).train_dataloader()
 
 
+def test_a_missing_split_says_what_there_is_and_how_to_split_av2(tmp_path):
+    import json
+
+    m = write_fake_dataset(tmp_path, {"train": [3, 2]})
+    m["source"] = {"kind": "av2"}
+    (tmp_path / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ValueError, match=r"split 'val' has no shards \(samples per split: \{'train': 5\}\).*--split hash"):
+        TrajectoryDataModule(root=str(tmp_path)).val_dataloader()
+
+
 def test_explicit_urls_with_brace_and_pipe(dataset):
     urls = f"pipe:cat {dataset}/train/shard-{{000000..000003}}.tar"
     dm = TrajectoryDataModule(root=None, train_urls=urls, val_urls=[str(dataset / "val" / "shard-000000.tar")],
