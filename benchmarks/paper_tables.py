@@ -419,7 +419,53 @@ def write_tables(out: Path, results: dict[str, dict[str, Any]], tables: list[str
         atomic_write_text(out / f"{t}.md", md)
         atomic_write_text(out / f"{t}.csv", csv_table(models, results))
         parts.append(md)
+    checked = claims(results)
+    parts.append("### The paper's Table I claim and the diversity checks (test split, means over seeds)\n\n"
+                 + claims_markdown(checked))
+    atomic_write_text(out / "claims.json", json.dumps(checked, indent=2) + "\n")
     atomic_write_text(out / "tables.md", "\n".join(parts))
+
+
+def claims(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """The paper's Table I claim and the diversity checks, on the means over seeds of ``results``.
+
+    Each entry: the claim, the two sides' values, the bound, whether it holds (None when a side has not
+    run), and the seeds behind it.
+    """
+    def value(model: str, key: str) -> float | None:
+        r = results.get(model)
+        return r["metrics"].get(key) if r else None
+
+    def seeds(*models: str) -> str:
+        return ", ".join(f"{m}: {len(results[m]['seeds'])}" for m in models if m in results) or "-"
+
+    out = []
+
+    def check(text: str, left: tuple[str, str], right: tuple[str, str], factor: float) -> None:
+        a, b = value(*left), value(*right)
+        holds = None if a is None or b is None else bool(a <= factor * b)
+        out.append({"claim": text, "left": {"model": left[0], "column": left[1], "value": a},
+                    "right": {"model": right[0], "column": right[1], "value": b}, "factor": factor,
+                    "ratio": (a / b) if (a is not None and b) else None, "holds": holds,
+                    "seeds": seeds(left[0], right[0])})
+
+    for col in ("ord_mean3_avg", "orfp_mean3_avg"):
+        check(f"SC-GAN {col} <= 0.5 x GAN-concat-scene's", ("scgan", col), ("gan_concat_scene", col), 0.5)
+    check("SC-GAN l2_min20_avg <= 1.1 x GAN-concat-scene's", ("scgan", "l2_min20_avg"), ("gan_concat_scene", "l2_min20_avg"), 1.1)
+    check("SC-GAN-l2 l2_min20_avg <= 0.6 x its own l2_mean3_avg", ("scgan_l2", "l2_min20_avg"), ("scgan_l2", "l2_mean3_avg"), 0.6)
+    for m in ("gan_no_scene", "gan_concat_scene", "gan_lstm_no_scene", "gan_lstm_concat_scene", "scgan", "scgan_l2"):
+        check(f"{DISPLAY[m]} l2_min20_avg < constant velocity's", (m, "l2_min20_avg"), ("constant_velocity", "l2_min20_avg"), 1.0)
+    return out
+
+
+def claims_markdown(rows: list[dict[str, Any]]) -> str:
+    lines = ["| claim | left | right | ratio | holds | seeds |", "|---|---:|---:|---:|---|---|"]
+    for c in rows:
+        fmt = lambda v: "n/a" if v is None else f"{v:.3f}"  # noqa: E731
+        holds = {True: "yes", False: "**no**", None: "not run"}[c["holds"]]
+        lines.append(f"| {c['claim']} | {fmt(c['left']['value'])} | {fmt(c['right']['value'])} | {fmt(c['ratio'])} | "
+                     f"{holds} | {c['seeds']} |")
+    return "\n".join(lines) + "\n"
 
 
 def collect(out: Path) -> dict[str, dict[str, Any]]:
@@ -466,13 +512,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--shuffle-buffer", type=int, default=500)
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--accelerator", default="cpu")
+    p.add_argument("--report-only", action="store_true", help="run nothing: rewrite the tables from the run records")
     opts = p.parse_args(argv)
     opts.search_steps = opts.search_steps or opts.steps
     if not (opts.data_root / "manifest.json").is_file():
         p.error(f"--data-root {opts.data_root}: no manifest.json (write it with `python -m scgan_zoo data ...`)")
     configs = opts.models or list(dict.fromkeys(m for t in opts.tables for m in TABLES[t][1]))
     out = opts.out / opts.name
-    for config in configs:
+    for config in [] if opts.report_only else configs:
         gan = load_config(REPO / "configs" / "models" / f"{config}.yaml")["model"]["class_path"].endswith("TrajectoryGAN")
         lrs = (opts.gan_lr, opts.gan_lr) if (gan and opts.gan_lr is not None) else None
         if gan and opts.lr_grid:

@@ -57,3 +57,14 @@ def test_learning_rate_pairs() -> None:
 
 def test_every_table_has_the_constant_velocity_row() -> None:
     assert all(models[0] == "constant_velocity" for _, models in paper_tables.TABLES.values())
+
+
+def test_claims_compare_means_and_say_what_has_not_run() -> None:
+    results = {m: paper_tables.aggregate([record(m, 0, v)]) for m, v in
+               (("scgan", 1.0), ("gan_concat_scene", 3.0), ("constant_velocity", 2.0))}
+    rows = {c["claim"]: c for c in paper_tables.claims(results)}
+    ord_claim = rows["SC-GAN ord_mean3_avg <= 0.5 x GAN-concat-scene's"]
+    assert ord_claim["holds"] is True and ord_claim["ratio"] == pytest.approx(1 / 3)
+    assert rows["GAN-concat-scene l2_min20_avg < constant velocity's"]["holds"] is False
+    assert rows["SC-GAN-l2 l2_min20_avg <= 0.6 x its own l2_mean3_avg"]["holds"] is None
+    assert "not run" in paper_tables.claims_markdown(list(rows.values()))
