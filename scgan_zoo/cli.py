@@ -135,6 +135,11 @@ def quiet_lightning() -> None:
         logging.getLogger(name).addFilter(quiet)
     warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated",
                             module="lightning.pytorch.utilities._pytree")
+    # Two warnings that do not apply to the zoo's tasks and loaders: a manual-optimization checkpoint holds
+    # the weights after the step (the state we want: between two complete updates), and ShardStream's
+    # __len__ is exact per rank and worker (every worker is configured independently).
+    warnings.filterwarnings("ignore", message="Using ModelCheckpoint with manual optimization")
+    warnings.filterwarnings("ignore", message="Your `IterableDataset` has `__len__` defined")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -36,7 +36,6 @@ import logging
 import math
 import multiprocessing
 import random
-import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -54,8 +53,6 @@ from scgan_zoo.processes import init_worker
 
 log = logging.getLogger(__name__)
 
-# ShardStream's __len__ is exact per rank: every worker is configured independently (see above).
-warnings.filterwarnings("ignore", message="Your `IterableDataset` has `__len__` defined")
 
 ARRAY_KEYS = ("history", "history_valid", "future", "future_valid", "neighbors", "neighbors_valid")
 

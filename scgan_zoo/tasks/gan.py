@@ -41,9 +41,7 @@ across ranks like any other gradient.
 from __future__ import annotations
 
 import logging
-import warnings
 from collections.abc import Iterable
-from contextlib import contextmanager
 from typing import Any
 
 import torch
@@ -54,15 +52,17 @@ from torch.optim import Optimizer
 from scgan_zoo.models import create_model
 from scgan_zoo.tasks import losses
 from scgan_zoo.tasks.base import ForecastTask
-from scgan_zoo.tasks.hparams import check_counts, instantiated_by_cli
+from scgan_zoo.tasks.hparams import check_counts
+from scgan_zoo.tasks.lightning_compat import (
+    instantiated_by_cli,
+    not_counted_as_global_step,
+    progress_bar_leave,
+)
 from scgan_zoo.tasks.randomness import seeded_rng, step_seed
 
 _COUNTERS_KEY = "trajectory_gan_counters"
 log = logging.getLogger(__name__)
 
-# Lightning warns that a manual-optimization checkpoint holds the weights *after* the step; that is the
-# state we want: a checkpoint lands between two complete critic (and generator) updates.
-warnings.filterwarnings("ignore", message="Using ModelCheckpoint with manual optimization")
 
 
 def wgan_gp_adam(params: Iterable[Any]) -> Optimizer:
@@ -77,24 +77,6 @@ def wgan_gp_adam(params: Iterable[Any]) -> Optimizer:
 
 class NonFiniteLossError(FloatingPointError):
     """A training loss became NaN or infinite; raised before the optimizer step that would use it."""
-
-
-@contextmanager
-def _not_counted_as_global_step(optimizer: Any):
-    """Take ``optimizer.step()`` without Lightning's manual-optimization step count (``global_step``).
-
-    Lightning injects its counting into each `LightningOptimizer` as ``_on_before_step`` /
-    ``_on_after_step`` at the start of every training batch; they are swapped out for this step only.
-    """
-    before, after = getattr(optimizer, "_on_before_step", None), getattr(optimizer, "_on_after_step", None)
-    if before is None or after is None:  # not a LightningOptimizer: nothing is counted anyway
-        yield
-        return
-    optimizer._on_before_step = optimizer._on_after_step = lambda: None
-    try:
-        yield
-    finally:
-        optimizer._on_before_step, optimizer._on_after_step = before, after
 
 
 class TrajectoryGAN(ForecastTask):
@@ -186,7 +168,7 @@ class TrajectoryGAN(ForecastTask):
 
         bar = self.trainer.progress_bar_callback if self._trainer is not None else None
         if type(bar) is TQDMProgressBar:
-            return [GANProgressBar(refresh_rate=bar.refresh_rate, leave=bar._leave)]
+            return [GANProgressBar(refresh_rate=bar.refresh_rate, leave=progress_bar_leave(bar))]
         return []
 
     def configure_optimizers(self) -> list[Optimizer]:
@@ -230,7 +212,7 @@ class TrajectoryGAN(ForecastTask):
             self._check_finite("critic loss", loss)
             optimizer.zero_grad()
             self.manual_backward(loss)
-            with _not_counted_as_global_step(optimizer):
+            with not_counted_as_global_step(optimizer):
                 optimizer.step()
         finally:
             self.untoggle_optimizer(optimizer)

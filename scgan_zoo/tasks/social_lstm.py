@@ -24,7 +24,8 @@ from torchmetrics import MetricCollection
 from scgan_zoo.metrics import paper_metrics
 from scgan_zoo.models import create_model
 from scgan_zoo.models import social as _social  # noqa: F401  (registers the ``social_lstm`` name)
-from scgan_zoo.tasks.hparams import check_counts, instantiated_by_cli
+from scgan_zoo.tasks.hparams import check_counts
+from scgan_zoo.tasks.lightning_compat import instantiated_by_cli
 from scgan_zoo.tasks.predict_writer import prediction_output
 from scgan_zoo.tasks.randomness import seeded_rng, step_seed
 
