@@ -27,10 +27,10 @@ import shapely
 import torch
 
 from scgan_zoo.data.datamodule import collate_drivable
-from scgan_zoo.data.schema import default_drivable_field
 from scgan_zoo.metrics import FieldLookup, OffRoadDistance
 from scgan_zoo.metrics.functional import BoundaryRefinement, exact_offroad_distance, fast_offroad_distance
 from scgan_zoo.render.distance_field import drivable_field
+from scgan_zoo.schema import default_drivable_field
 
 
 def lane_region(rng: np.random.Generator, n_lanes: int = 4) -> shapely.Geometry:

@@ -31,7 +31,7 @@ from pathlib import Path
 import torch
 
 from scgan_zoo.cli import cli_main
-from scgan_zoo.data.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
+from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -139,16 +139,16 @@ def states_from_positions(
     out[:, :2] = xy
     if heading is not None:
         out[:, HEADING] = wrap_angle(np.asarray(heading, dtype=np.float64))
-    for start, stop in _runs(valid):
+    for start, stop in observed_runs(valid):
         p = xy[start:stop]
         n = stop - start
         if n == 1:
             continue
-        ps = _moving_average(p, smooth)
+        ps = moving_average(p, smooth)
         vel = np.gradient(ps, dt, axis=0)
         speed = np.linalg.norm(vel, axis=1)
         out[start:stop, V] = speed
-        out[start:stop, A] = np.gradient(_moving_average(speed[:, None], smooth)[:, 0], dt)
+        out[start:stop, A] = np.gradient(moving_average(speed[:, None], smooth)[:, 0], dt)
         if heading is None:
             h = np.arctan2(vel[:, 1], vel[:, 0])
             moving = speed > min_speed_for_heading
@@ -161,19 +161,19 @@ def states_from_positions(
                 h = np.zeros(n)
             out[start:stop, HEADING] = h
         hu = np.unwrap(out[start:stop, HEADING])
-        out[start:stop, HEADING_RATE] = np.gradient(_moving_average(hu[:, None], smooth)[:, 0], dt)
+        out[start:stop, HEADING_RATE] = np.gradient(moving_average(hu[:, None], smooth)[:, 0], dt)
     out[~valid] = 0.0
     return out
 
 
-def _runs(valid: np.ndarray) -> list[tuple[int, int]]:
+def observed_runs(valid: np.ndarray) -> list[tuple[int, int]]:
     """[start, stop) of each contiguous run of True."""
     v = np.concatenate([[False], valid, [False]]).astype(np.int8)
     d = np.diff(v)
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
 
 
-def _moving_average(p: np.ndarray, k: int) -> np.ndarray:
+def moving_average(p: np.ndarray, k: int) -> np.ndarray:
     """Centred moving average along axis 0, window shrunk symmetrically at the ends."""
     n = p.shape[0]
     half = max(0, min(k // 2, (n - 1) // 2))

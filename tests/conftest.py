@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from scgan_zoo.data.schema import FUTURE_STEPS, HISTORY_STEPS, SEGMENT_COLUMNS, STATE_DIM
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.render.distance_field import KINK_CORNERS
+from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, SEGMENT_COLUMNS, STATE_DIM
 
 TINY_RASTER = RasterGeometry(height=32, width=32, resolution=2.0, origin=(6, 16))
 TINY_FIELD = RasterGeometry(height=30, width=20, resolution=5.0, origin=(10, 10))
@@ -57,7 +57,7 @@ def random_batch(
         "neighbors": neighbors * neighbors_valid[..., None],
         "neighbors_valid": neighbors_valid.clone(),
         "drivable_dist": torch.rand(B, field.height, field.width, generator=g) * 4 - 1,
-        # no kink cells (the datamodule's layout: see scgan_zoo.data.schema)
+        # no kink cells (the datamodule's layout: see scgan_zoo.schema)
         "drivable_kink_index": torch.zeros(B, field.height, field.width, dtype=torch.int16),
         "drivable_kink_segments": torch.zeros(B, 2, KINK_CORNERS, dtype=torch.int32),
         "drivable_segments": torch.zeros(B, 1, len(SEGMENT_COLUMNS)),

@@ -19,12 +19,12 @@ from scgan_zoo.data import TrajectoryDataModule
 from scgan_zoo.data.build import Av2DatasetConfig, write_av2_dataset
 from scgan_zoo.data.datamodule import to_float_batch
 from scgan_zoo.data.samples import SampleBuilder, eligible_targets
-from scgan_zoo.data.schema import SampleConfig
 from scgan_zoo.data.shards import SPLITS
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.metrics import OffRoadDistance
 from scgan_zoo.metrics.functional import BoundaryRefinement, exact_offroad_distance, fast_offroad_distance
 from scgan_zoo.models.rasterizer import TrajectoryRasterizer
+from scgan_zoo.schema import SampleConfig
 from scgan_zoo.sources.synthetic import generate_scene
 from tests.conftest import AV2_SAMPLE
 

@@ -6,10 +6,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from scgan_zoo.data.schema import SampleConfig, default_drivable_field
 from scgan_zoo.data.shards import WriteConfig, write_dataset
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.scene import Scene
+from scgan_zoo.schema import SampleConfig, default_drivable_field
 
 
 def split_counts(n: int, val_fraction: float, test_fraction: float) -> tuple[int, int, int]:

@@ -24,7 +24,7 @@ knows); splitting, shuffling, epoch length and resumption are done here, determi
   the loader's workers and reported once per pass over a split, when it ends. ``strict=True`` raises
   instead, naming the shard, key and field.
 
-Batches are dicts (see `scgan_zoo.data.schema`). To keep worker-to-main-process traffic small the
+Batches are dicts (see `scgan_zoo.schema`). To keep worker-to-main-process traffic small the
 loader yields ``raster`` as uint8 [B, 3, H, W] and ``drivable_dist`` as float16; the datamodule's
 ``on_after_batch_transfer`` turns them into float32 (raster scaled to [0, 1]) on the target device.
 """
@@ -47,9 +47,9 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from scgan_zoo.data.schema import KEYS, SEGMENT_COLUMNS, TRAINING_KEYS, SampleShapes, check_drivable_arrays
 from scgan_zoo.data.shards import decode_sample, read_manifest, sample_name
 from scgan_zoo.processes import init_worker
+from scgan_zoo.schema import KEYS, SEGMENT_COLUMNS, TRAINING_KEYS, SampleShapes, check_drivable_arrays
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """Per-actor samples from a `Scene`: which (actor, time) pairs qualify, and everything one contains.
 
 The output of `SampleBuilder.build` is a plain dict of numpy arrays / shapely geometry / metadata
-with the schema of `scgan_zoo.data.schema` (before encoding into shard bytes).
+with the schema of `scgan_zoo.schema` (before encoding into shard bytes).
 
 Eligibility (documented rule): an actor of a type in ``SampleConfig.target_types`` at step ``t`` is
 a target when it is observed at every history step ``t-4 .. t`` and at every future point
@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from scgan_zoo.data.schema import FUTURE_STEPS, FUTURE_STRIDE, HISTORY_STEPS, SampleConfig
 from scgan_zoo.geometry import world_to_actor, wrap_angle
 from scgan_zoo.render.distance_field import drivable_field
 from scgan_zoo.render.drivable import DrivableRegionFinder, to_actor_frame
 from scgan_zoo.render.scene_raster import SceneRasterizer
 from scgan_zoo.scene import HEADING, Scene, V, X, Y
+from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE, HISTORY_STEPS, SampleConfig
 
 HISTORY_OFFSETS = np.arange(-(HISTORY_STEPS - 1), 1)  # -4 .. 0
 FUTURE_OFFSETS = FUTURE_STRIDE * np.arange(1, FUTURE_STEPS + 1)  # 5 .. 40

@@ -3,7 +3,7 @@
 Layout written by `write_dataset`::
 
     OUT/manifest.json                      counts per split, config, schema version, skipped counts
-    OUT/{train,val,test}/shard-NNNNNN.tar  the samples (keys of `scgan_zoo.data.schema`)
+    OUT/{train,val,test}/shard-NNNNNN.tar  the samples (keys of `scgan_zoo.schema`)
     OUT/{train,val,test}/shard-NNNNNN.json the shard's sample count and scene ids (written after the tar)
 
 Each shard holds the samples of a fixed group of scenes, so a shard's content depends only on the
@@ -32,7 +32,10 @@ import cv2
 import numpy as np
 import shapely
 
-from scgan_zoo.data.schema import (
+from scgan_zoo.io import atomic_path, atomic_write_bytes, remove_stale_temps
+from scgan_zoo.processes import init_worker, terminate_pool
+from scgan_zoo.scene import Scene
+from scgan_zoo.schema import (
     KEYS,
     SCHEMA_VERSION,
     SampleConfig,
@@ -40,9 +43,6 @@ from scgan_zoo.data.schema import (
     check_drivable_arrays,
     check_sample_arrays,
 )
-from scgan_zoo.io import atomic_path, atomic_write_bytes, remove_stale_temps
-from scgan_zoo.processes import init_worker, terminate_pool
-from scgan_zoo.scene import Scene
 
 log = logging.getLogger(__name__)
 

@@ -48,8 +48,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from scgan_zoo.data.schema import SEGMENT_COLUMNS, default_drivable_field
 from scgan_zoo.geometry import RasterGeometry
+from scgan_zoo.schema import SEGMENT_COLUMNS, default_drivable_field
 
 Point = Literal["avg", "final"]
 OverSamples = Literal["mean", "min"]
@@ -269,7 +269,7 @@ class BoundaryRefinement:
     """The kink cells of a batch's distance fields and their boundary segments.
 
     Built by `scgan_zoo.render.distance_field.drivable_field`, stored per sample and collated by
-    the datamodule (see `scgan_zoo.data.schema`); `from_batch` reads them from a batch.
+    the datamodule (see `scgan_zoo.schema`); `from_batch` reads them from a batch.
 
     Args:
         kink_index: int [B, Hd, Wd]: at the top-left centre ``(row, col)`` of each kink cell, its row
@@ -277,7 +277,7 @@ class BoundaryRefinement:
         kink_segments: int [B, 1 + N, 4] rows of ``segments`` nearest to each kink cell's corners
             (row 0 is not used); with the rows before and after them (their ring neighbours, see
             `scgan_zoo.render.distance_field.DrivableField`) they are the cell's candidates.
-        segments: float [B, S, 9] with the columns `scgan_zoo.data.schema.SEGMENT_COLUMNS`: oriented
+        segments: float [B, S, 9] with the columns `scgan_zoo.schema.SEGMENT_COLUMNS`: oriented
             boundary segments from ``a`` to ``a + d`` (region on the left), ``1 / |d|^2`` and the vertex
             pseudo-normals at both ends, actor-frame metres.
     """

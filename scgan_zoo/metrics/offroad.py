@@ -4,7 +4,7 @@ Both take the predictions and, per actor, its drivable region: the exact polygon
 (``drivable_wkb``, B items; ``b""`` or an empty geometry = no region) and, for the default
 ``path="fast"``, the region's signed distance field ``drivable_dist`` [B, Hd, Wd] (metres,
 negative inside, +inf for an empty region) on ``field_geometry`` (a `RasterGeometry` or its dict,
-shared by the batch; None = `scgan_zoo.data.schema.default_drivable_field()`), with the fields'
+shared by the batch; None = `scgan_zoo.schema.default_drivable_field()`), with the fields'
 kink cells and boundary segments (``refinement``, a `BoundaryRefinement`; datamodule batches
 carry them) that make the lookup exact where interpolation is not::
 

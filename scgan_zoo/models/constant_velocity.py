@@ -13,8 +13,8 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from scgan_zoo.data.schema import FUTURE_STEPS, FUTURE_STRIDE
 from scgan_zoo.models.registry import register_model
+from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE
 
 TRACK_DT = 0.1  # s between 10 Hz track steps (history)
 FUTURE_DT = FUTURE_STRIDE * TRACK_DT  # s between future points (2 Hz)

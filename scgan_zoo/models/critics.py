@@ -20,7 +20,6 @@ from typing import Any, Literal
 import torch
 from torch import nn
 
-from scgan_zoo.data.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.models.backbones import (
     POSITION_SCALE,
@@ -35,6 +34,7 @@ from scgan_zoo.models.backbones import (
     scale_states,
 )
 from scgan_zoo.models.rasterizer import TrajectoryRasterizer
+from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 
 Head = Literal["full", "pool"]
 

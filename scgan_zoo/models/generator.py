@@ -25,9 +25,9 @@ from typing import Any, Literal
 import torch
 from torch import nn
 
-from scgan_zoo.data.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 from scgan_zoo.models.backbones import TimmEncoder, history_feature_dim, history_features, mlp
 from scgan_zoo.models.constant_velocity import FUTURE_DT, extrapolate, future_times
+from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 
 OutputKind = Literal["cv_residual", "absolute"]
 NoiseInjection = Literal["every_layer", "input"]

@@ -2,7 +2,7 @@
 
 Both originals are pedestrian models over world-frame scenes sampled at 2.5 Hz (0.4 s steps, 8
 observed + 8/12 predicted). Here every sample is one target vehicle with its ``N`` nearest
-neighbours, all in the target's actor frame at t_c (`scgan_zoo.data.schema`): a 10 Hz history of
+neighbours, all in the target's actor frame at t_c (`scgan_zoo.schema`): a 10 Hz history of
 5 states (0.4 s) and a 2 Hz future of 8 points (0.5 s .. 4 s). The adaptation:
 
 * **Agents.** Agent 0 is the target, agents 1..N the neighbour rows; an agent takes part at a step
@@ -101,9 +101,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from scgan_zoo.data.schema import FUTURE_STEPS, FUTURE_STRIDE
 from scgan_zoo.models.gan import GANModel
 from scgan_zoo.models.registry import register_model
+from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE
 
 TRACK_DT = 0.1  # s between 10 Hz track steps (history)
 FUTURE_DT = FUTURE_STRIDE * TRACK_DT  # s between future points (2 Hz)

@@ -36,8 +36,8 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from scgan_zoo.data.schema import SEGMENT_COLUMNS, default_drivable_field
 from scgan_zoo.geometry import RasterGeometry
+from scgan_zoo.schema import SEGMENT_COLUMNS, default_drivable_field
 
 KINK_TOL = 0.05
 """Metres: cells whose corner values are not a unit-slope plane within this are kink cells."""
@@ -83,7 +83,7 @@ class DrivableField:
     segments: np.ndarray
 
     def sample_entries(self) -> dict[str, np.ndarray]:
-        """The sample dict entries (`scgan_zoo.data.schema`): ``drivable_dist``, ``drivable_kink_cells``, ..."""
+        """The sample dict entries (`scgan_zoo.schema`): ``drivable_dist``, ``drivable_kink_cells``, ..."""
         return {
             "drivable_dist": self.dist,
             "drivable_kink_cells": self.kink_cells,

@@ -99,8 +99,8 @@ from scgan_zoo.scene import (
     Scene,
     Tracks,
     V,
-    _moving_average,
-    _runs,
+    moving_average,
+    observed_runs,
 )
 
 __all__ = [
@@ -425,15 +425,15 @@ def states_from_velocities(
     out = np.zeros((valid.shape[0], 6), dtype=np.float64)
     out[:, :2] = xy
     out[:, HEADING] = wrap_angle(heading)
-    for start, stop in _runs(valid):
+    for start, stop in observed_runs(valid):
         if stop - start == 1:
             out[start, V] = np.linalg.norm(velocity[start])
             continue
-        speed = np.linalg.norm(_moving_average(velocity[start:stop], smooth), axis=1)
+        speed = np.linalg.norm(moving_average(velocity[start:stop], smooth), axis=1)
         out[start:stop, V] = speed
-        out[start:stop, A] = np.gradient(_moving_average(speed[:, None], smooth)[:, 0], dt)
+        out[start:stop, A] = np.gradient(moving_average(speed[:, None], smooth)[:, 0], dt)
         unwrapped = np.unwrap(heading[start:stop])
-        out[start:stop, HEADING_RATE] = np.gradient(_moving_average(unwrapped[:, None], smooth)[:, 0], dt)
+        out[start:stop, HEADING_RATE] = np.gradient(moving_average(unwrapped[:, None], smooth)[:, 0], dt)
     out[~valid] = 0.0
     return out
 

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from scgan_zoo.data.schema import SCHEMA_VERSION
 from scgan_zoo.data.shards import atomic_write_json, encode_sample, write_shard
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.render.distance_field import drivable_field
+from scgan_zoo.schema import SCHEMA_VERSION
 
 RASTER = RasterGeometry(16, 16, 2.0, (4, 8))
 FIELD = RasterGeometry(12, 8, 4.0, (4, 4))

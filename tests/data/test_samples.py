@@ -5,9 +5,9 @@ import pytest
 import shapely
 
 from scgan_zoo.data.samples import FUTURE_OFFSETS, HISTORY_OFFSETS, SampleBuilder, eligible_targets
-from scgan_zoo.data.schema import SampleConfig
 from scgan_zoo.geometry import RasterGeometry, world_to_actor
 from scgan_zoo.scene import HEADING, V, X, Y
+from scgan_zoo.schema import SampleConfig
 from scgan_zoo.sources.synthetic import generate_scene
 
 CONFIG = SampleConfig(

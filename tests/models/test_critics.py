@@ -8,10 +8,10 @@ import pytest
 import torch
 from torch import nn
 
-from scgan_zoo.data.schema import FUTURE_STEPS
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.models.backbones import DCGANEncoder, receptive_field
 from scgan_zoo.models.critics import PlainLSTM, SceneCompliantCritic, TrajectoryCritic
+from scgan_zoo.schema import FUTURE_STEPS
 from tests.conftest import TINY_RASTER
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from scgan_zoo.data.schema import FUTURE_STEPS
 from scgan_zoo.models.generator import TrajectoryGenerator
+from scgan_zoo.schema import FUTURE_STEPS
 
 
 def tiny_generator(**kwargs) -> TrajectoryGenerator:

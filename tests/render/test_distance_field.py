@@ -9,7 +9,6 @@ import pytest
 import shapely
 import torch
 
-from scgan_zoo.data.schema import SEGMENT_COLUMNS
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.render.distance_field import (
     _CORNERS,
@@ -20,6 +19,7 @@ from scgan_zoo.render.distance_field import (
     kink_cells,
     signed_distance_field,
 )
+from scgan_zoo.schema import SEGMENT_COLUMNS
 
 W = 3.5  # lane width
 FIELD = RasterGeometry(height=48, width=40, resolution=0.5, origin=(16, 20))

@@ -14,7 +14,7 @@ from lightning.pytorch.callbacks import Callback
 from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
-from scgan_zoo.data.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
+from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 from tests.conftest import TINY_RASTER, random_batch
 
 
