@@ -1,7 +1,8 @@
 """Command line: ``python -m scgan_zoo {fit,validate,test,predict}`` (LightningCLI) and ``data ...``.
 
-The training commands are one `LightningCLI` call: the model is any LightningModule given by
-``class_path`` in the config (``scgan_zoo.tasks.TrajectoryGAN``, ``scgan_zoo.tasks.SocialLSTMTask``),
+The training commands are one `LightningCLI` call bound to `scgan_zoo.tasks.ForecastTask`: the model is
+any of its subclasses given by ``class_path`` in the config (``scgan_zoo.tasks.TrajectoryGAN``,
+``scgan_zoo.tasks.SocialLSTMTask``, ``scgan_zoo.tasks.ForecastEvaluation``),
 the data is `TrajectoryDataModule`. ``data synth`` / ``data av2`` write WebDataset shards.
 """
 
@@ -114,8 +115,10 @@ def cli_main(args: list[str] | None = None, run: bool = True):
     sub = {cmd: {"usage": f"python -m scgan_zoo {cmd} --config FILE [--SECTION.KEY VALUE ...]  "
                           f"(every option: python -m scgan_zoo {cmd} --help)"}
            for cmd in ("fit", "validate", "test", "predict")}
+    from scgan_zoo.tasks import ForecastTask
+
     return ZooCLI(
-        L.LightningModule,
+        ForecastTask,
         TrajectoryDataModule,
         subclass_mode_model=True,
         save_config_kwargs={"overwrite": True},

@@ -1,8 +1,9 @@
 """`ForecastTask`: what every zoo task shares (metrics, seeded evaluation, prediction, the geometry check),
 and `ForecastEvaluation`, the task of models that are not trained (``constant_velocity``).
 
-A subclass provides ``self.model`` with a ``.generator(batch, num_samples=K) -> [B, K, T, 2]`` and
-``hparams.eval_samples`` / ``hparams.predict_samples``; it adds training.
+A subclass provides ``self.model`` and ``hparams.eval_samples`` / ``hparams.predict_samples``, and adds
+training; `sample` (``self.model.generator(batch, num_samples=K) -> [B, K, T, 2]`` by default) and
+`log_evaluation_extras` are its hooks.
 """
 
 from __future__ import annotations
@@ -37,11 +38,18 @@ class ForecastTask(LightningModule):
         self._check_geometry(batch)
         return self.model.generator(batch, num_samples=num_samples, noise=noise)
 
+    def sample(self, batch: dict[str, Any], num_samples: int) -> Tensor:
+        """``num_samples`` trajectories per actor ``[B, K, T, 2]`` for evaluation and prediction (hook)."""
+        return self.model.generator(batch, num_samples=num_samples)
+
+    def log_evaluation_extras(self, batch: dict[str, Any], stage: str) -> None:
+        """Log what a model adds to the metrics in validation/test (hook; e.g. a likelihood)."""
+
     def validation_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
-        self._evaluate(batch, batch_idx, self.val_metrics)
+        self._evaluate(batch, batch_idx, self.val_metrics, "val")
 
     def test_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
-        self._evaluate(batch, batch_idx, self.test_metrics)
+        self._evaluate(batch, batch_idx, self.test_metrics, "test")
 
     def on_validation_epoch_end(self) -> None:
         self._log_diversity_ratio("val/")
@@ -89,10 +97,11 @@ class ForecastTask(LightningModule):
         """Fixed evaluation seed per (rank, batch): the same weights give the same samples and metrics."""
         return step_seed(0, self.global_rank, batch_idx)
 
-    def _evaluate(self, batch: dict[str, Any], batch_idx: int, metrics: MetricCollection) -> None:
+    def _evaluate(self, batch: dict[str, Any], batch_idx: int, metrics: MetricCollection, stage: str) -> None:
         self._check_geometry(batch)
+        self.log_evaluation_extras(batch, stage)
         with seeded_rng(self.device, self._eval_seed(batch_idx)):
-            samples = self.model.generator(batch, num_samples=self.hparams.eval_samples)
+            samples = self.sample(batch, self.hparams.eval_samples)
         metrics.update(samples, batch)
         self.log_dict(metrics, on_step=False, on_epoch=True, batch_size=samples.shape[0])
 
@@ -115,7 +124,7 @@ class ForecastTask(LightningModule):
         """
         self._check_geometry(batch)
         with seeded_rng(self.device, self._eval_seed(batch_idx)):
-            samples = self.model.generator(batch, num_samples=self.hparams.predict_samples)
+            samples = self.sample(batch, self.hparams.predict_samples)
         return prediction_output(samples, batch)
 
 

@@ -15,19 +15,15 @@ from collections.abc import Iterable
 from typing import Any
 
 import torch
-from lightning.pytorch import LightningModule
 from lightning.pytorch.cli import OptimizerCallable
 from torch import Tensor, nn
 from torch.optim import Optimizer
-from torchmetrics import MetricCollection
 
-from scgan_zoo.metrics import paper_metrics
 from scgan_zoo.models import create_model
 from scgan_zoo.models import social as _social  # noqa: F401  (registers the ``social_lstm`` name)
+from scgan_zoo.tasks.base import ForecastTask
 from scgan_zoo.tasks.hparams import check_counts
 from scgan_zoo.tasks.lightning_compat import instantiated_by_cli
-from scgan_zoo.tasks.predict_writer import prediction_output
-from scgan_zoo.tasks.randomness import seeded_rng, step_seed
 
 
 def social_lstm_rmsprop(params: Iterable[Any]) -> Optimizer:
@@ -35,7 +31,7 @@ def social_lstm_rmsprop(params: Iterable[Any]) -> Optimizer:
     return torch.optim.RMSprop(params, lr=0.003)
 
 
-class SocialLSTMTask(LightningModule):
+class SocialLSTMTask(ForecastTask):
     """Train a likelihood model (``model.nll(batch) -> scalar``, ``model(batch, num_samples=K) -> [B, K, T, 2]``).
 
     Args:
@@ -73,40 +69,23 @@ class SocialLSTMTask(LightningModule):
             raise TypeError(f"SocialLSTMTask: model {type(model).__name__} has no nll(batch) method")
         self.model = model
         self.optimizer = optimizer
-        metrics: MetricCollection = paper_metrics()
-        self.val_metrics = metrics.clone(prefix="val/")
-        self.test_metrics = metrics.clone(prefix="test/")
+        self.configure_metrics()
 
     def configure_optimizers(self) -> Optimizer:
         return self.optimizer(self.model.parameters())
 
     def forward(self, batch: dict[str, Any], num_samples: int = 1) -> Tensor:
         """Sample ``[B, K, T, 2]`` trajectories (actor frame, metres)."""
-        return self.model(batch, num_samples=num_samples)
+        return self.sample(batch, num_samples)
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
         loss = self.model.nll(batch)
         self.log("train/nll", loss, on_step=True, on_epoch=True, batch_size=batch["future"].shape[0], sync_dist=True)
         return loss
 
-    def validation_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
-        self._evaluate(batch, batch_idx, self.val_metrics, "val")
+    def sample(self, batch: dict[str, Any], num_samples: int) -> Tensor:
+        return self.model(batch, num_samples=num_samples)
 
-    def test_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
-        self._evaluate(batch, batch_idx, self.test_metrics, "test")
-
-    def _evaluate(self, batch: dict[str, Any], batch_idx: int, metrics: MetricCollection, stage: str) -> None:
+    def log_evaluation_extras(self, batch: dict[str, Any], stage: str) -> None:
         B = batch["future"].shape[0]
         self.log(f"{stage}/nll", self.model.nll(batch), on_step=False, on_epoch=True, batch_size=B, sync_dist=True)
-        with seeded_rng(self.device, step_seed(0, self.global_rank, batch_idx)):
-            samples = self.model(batch, num_samples=self.hparams.eval_samples)
-        metrics.update(samples, batch)
-        self.log_dict(metrics, on_step=False, on_epoch=True, batch_size=B)
-
-    def predict_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> dict[str, Any]:
-        """``samples`` float32 ``[B, K, T, 2]`` (CPU), ``scene_id``/``actor_id`` (lists of str),
-        ``timestep`` int64 ``[B]`` (-1 where ``meta`` has none), plus ``origin_world [B, 2]`` /
-        ``heading_world [B]`` (float64) when every ``meta`` has them."""
-        with seeded_rng(self.device, step_seed(0, self.global_rank, batch_idx)):
-            samples = self.model(batch, num_samples=self.hparams.predict_samples)
-        return prediction_output(samples, batch)
