@@ -16,7 +16,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any, Literal
 
 import timm
@@ -257,15 +256,3 @@ def receptive_field(*modules: nn.Module) -> tuple[int, int]:
                     r[a] += (m.kernel_size[a] - 1) * m.dilation[a] * j[a]
                     j[a] *= m.stride[a]
     return r[0], r[1]
-
-
-def mlp(in_features: int, hidden: Sequence[int], out_features: int | None = None) -> nn.Sequential:
-    """Linear + LeakyReLU(0.2) per hidden size, then an optional plain output Linear (no norm)."""
-    layers: list[nn.Module] = []
-    d = in_features
-    for h in hidden:
-        layers += [nn.Linear(d, h), nn.LeakyReLU(0.2)]
-        d = h
-    if out_features is not None:
-        layers.append(nn.Linear(d, out_features))
-    return nn.Sequential(*layers)

@@ -29,10 +29,10 @@ from scgan_zoo.models.backbones import (
     TimmEncoder,
     history_feature_dim,
     history_features,
-    mlp,
     receptive_field,
     scale_states,
 )
+from scgan_zoo.models.layers import PlainLSTM, mlp
 from scgan_zoo.models.rasterizer import TrajectoryRasterizer
 from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 
@@ -190,39 +190,6 @@ class SceneCompliantCritic(nn.Module):
         if self.head_type == "pool":
             feats = feats.mean(dim=(2, 3))
         return self.head(feats).reshape(-1)
-
-
-class PlainLSTM(nn.Module):
-    """A one-layer LSTM written with plain tensor ops, batch first: ``[B, L, in] -> [B, L, hidden]``.
-
-    Same equations, gate order (i, f, g, o) and parameter shapes as ``nn.LSTM`` (``ih`` holds
-    ``weight_ih_l0``/``bias_ih_l0``, ``hh`` holds ``weight_hh_l0``/``bias_hh_l0``). It exists because
-    the cuDNN LSTM kernel has no double backward, and CUDA's ``nn.LSTMCell`` uses a fused kernel,
-    so neither supports the WGAN-GP penalty on a GPU; these plain ops do, on every device.
-    """
-
-    def __init__(self, input_size: int, hidden_size: int) -> None:
-        super().__init__()
-        self.hidden_size = hidden_size
-        self.ih = nn.Linear(input_size, 4 * hidden_size)
-        self.hh = nn.Linear(hidden_size, 4 * hidden_size)
-        bound = 1.0 / math.sqrt(hidden_size)  # nn.LSTM's initialisation
-        for p in self.parameters():
-            nn.init.uniform_(p, -bound, bound)
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        """``x [B, L, in]`` -> ``(outputs [B, L, hidden], (h [B, hidden], c [B, hidden]))``."""
-        B, L, _ = x.shape
-        gates_x = self.ih(x)  # all input projections at once
-        h = x.new_zeros(B, self.hidden_size)
-        c = x.new_zeros(B, self.hidden_size)
-        outs = []
-        for t in range(L):
-            i, f, g, o = (gates_x[:, t] + self.hh(h)).chunk(4, dim=1)
-            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-            h = torch.sigmoid(o) * torch.tanh(c)
-            outs.append(h)
-        return torch.stack(outs, dim=1), (h, c)
 
 
 class TrajectoryCritic(nn.Module):

@@ -25,42 +25,12 @@ from typing import Any, Literal
 import torch
 from torch import nn
 
-from scgan_zoo.models.backbones import TimmEncoder, history_feature_dim, history_features, mlp
+from scgan_zoo.models.backbones import TimmEncoder, history_feature_dim, history_features
 from scgan_zoo.models.constant_velocity import FUTURE_DT, extrapolate, future_times
+from scgan_zoo.models.layers import NoiseDecoder, NoiseInjection, mlp
 from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 
 OutputKind = Literal["cv_residual", "absolute"]
-NoiseInjection = Literal["every_layer", "input"]
-
-
-class NoiseDecoder(nn.Module):
-    """MLP ``(embedding [N, E], z [N, Z]) -> [N, out]`` with z joining the input of every layer (or the first).
-
-    LeakyReLU(0.2) between layers, no normalization, like `scgan_zoo.models.backbones.mlp`.
-    """
-
-    def __init__(self, in_features: int, noise_dim: int, hidden: Sequence[int], out_features: int,
-                 injection: NoiseInjection = "every_layer") -> None:
-        super().__init__()
-        if injection not in ("every_layer", "input"):
-            raise ValueError(f"NoiseDecoder: injection must be 'every_layer' or 'input', got {injection!r}")
-        self.injection = injection
-        self.layers = nn.ModuleList()
-        d = in_features
-        for i, h in enumerate([*hidden, out_features]):
-            z = noise_dim if (i == 0 or injection == "every_layer") else 0
-            self.layers.append(nn.Linear(d + z, h))
-            d = h
-        self.act = nn.LeakyReLU(0.2)
-
-    def forward(self, x: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        for i, layer in enumerate(self.layers):
-            if i == 0 or self.injection == "every_layer":
-                x = torch.cat((x, z), dim=-1)
-            x = layer(x)
-            if i < len(self.layers) - 1:
-                x = self.act(x)
-        return x
 
 
 class TrajectoryGenerator(nn.Module):

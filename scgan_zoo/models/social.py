@@ -101,7 +101,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from scgan_zoo.checks import check_positive
 from scgan_zoo.models.gan import GANModel
+from scgan_zoo.models.layers import mlp, plain_lstm_cell
 from scgan_zoo.models.registry import register_model
 from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE
 
@@ -237,15 +239,6 @@ def sample_bivariate_gaussian(mu: Tensor, sigma: Tensor, rho: Tensor) -> Tensor:
     return torch.stack((x, y), dim=-1)
 
 
-def plain_lstm_cell(cell: nn.LSTMCell, x: Tensor, state: tuple[Tensor, Tensor]) -> tuple[Tensor, Tensor]:
-    """``cell(x, state)`` with plain ops (gate order i, f, g, o), differentiable twice on every device."""
-    h, c = state
-    gates = F.linear(x, cell.weight_ih, cell.bias_ih) + F.linear(h, cell.weight_hh, cell.bias_hh)
-    i, f, g, o = gates.chunk(4, dim=-1)
-    c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-    return torch.sigmoid(o) * torch.tanh(c), c
-
-
 def _lstm_step(cell: nn.LSTMCell, x: Tensor, h: Tensor, c: Tensor, update: Tensor) -> tuple[Tensor, Tensor]:
     """One ``nn.LSTMCell`` step on ``[..., in]``/``[..., H]``, states kept where ``update [...]`` is False."""
     lead = x.shape[:-1]
@@ -254,24 +247,9 @@ def _lstm_step(cell: nn.LSTMCell, x: Tensor, h: Tensor, c: Tensor, update: Tenso
     return torch.where(u, h_new.view(*lead, -1), h), torch.where(u, c_new.view(*lead, -1), c)
 
 
-def _mlp(dims: list[int], final_activation: bool) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for k, (a, b) in enumerate(zip(dims[:-1], dims[1:], strict=True)):
-        layers.append(nn.Linear(a, b))
-        if final_activation or k < len(dims) - 2:
-            layers.append(nn.ReLU())
-    return nn.Sequential(*layers)
-
-
 def _kaiming_linear(module: nn.Module) -> None:
     if isinstance(module, nn.Linear):
         nn.init.kaiming_normal_(module.weight)
-
-
-def _check_positive(owner: str, **values: float) -> None:
-    for name, v in values.items():
-        if not v > 0:
-            raise ValueError(f"{owner}: {name} must be > 0, got {v}")
 
 
 # ---------------------------------------------------------------------- Social-LSTM
@@ -299,7 +277,7 @@ class SocialLSTM(nn.Module):
         future_dt: float = FUTURE_DT,
     ) -> None:
         super().__init__()
-        _check_positive(
+        check_positive(
             "SocialLSTM", embedding_dim=embedding_dim, hidden_dim=hidden_dim, grid_size=grid_size,
             neighborhood_size=neighborhood_size, future_steps=future_steps, history_dt=history_dt,
             future_dt=future_dt,
@@ -407,7 +385,7 @@ class PoolHiddenNet(nn.Module):
     def __init__(self, embedding_dim: int, hidden_dim: int, mlp_dim: int, bottleneck_dim: int) -> None:
         super().__init__()
         self.spatial_embedding = nn.Linear(2, embedding_dim)
-        self.mlp = _mlp([embedding_dim + hidden_dim, mlp_dim, bottleneck_dim], final_activation=True)
+        self.mlp = mlp(embedding_dim + hidden_dim, [mlp_dim], bottleneck_dim, activation="relu", final_activation=True)
 
     def forward(self, hidden: Tensor, pos: Tensor, present: Tensor) -> Tensor:
         B, A, H = hidden.shape
@@ -446,7 +424,7 @@ class SocialGANGenerator(nn.Module):
         future_dt: float = FUTURE_DT,
     ) -> None:
         super().__init__()
-        _check_positive(
+        check_positive(
             "SocialGANGenerator", embedding_dim=embedding_dim, encoder_hidden_dim=encoder_hidden_dim,
             decoder_hidden_dim=decoder_hidden_dim, mlp_dim=mlp_dim, bottleneck_dim=bottleneck_dim,
             pool_mlp_dim=pool_mlp_dim, future_steps=future_steps, history_dt=history_dt, future_dt=future_dt,
@@ -464,17 +442,15 @@ class SocialGANGenerator(nn.Module):
         self.encoder_embedding = nn.Linear(2, embedding_dim)
         self.encoder = nn.LSTMCell(embedding_dim, encoder_hidden_dim)
         self.pool_net = PoolHiddenNet(embedding_dim, encoder_hidden_dim, pool_mlp_dim, bottleneck_dim)
-        self.context_mlp = _mlp(
-            [encoder_hidden_dim + bottleneck_dim, mlp_dim, decoder_hidden_dim - noise_dim], final_activation=True
-        )
+        self.context_mlp = mlp(encoder_hidden_dim + bottleneck_dim, [mlp_dim], decoder_hidden_dim - noise_dim, activation="relu",
+                               final_activation=True)
         self.decoder_embedding = nn.Linear(2, embedding_dim)
         self.decoder = nn.LSTMCell(embedding_dim, decoder_hidden_dim)
         self.hidden2pos = nn.Linear(decoder_hidden_dim, 2)
         if pool_every_timestep:
             self.decoder_pool_net = PoolHiddenNet(embedding_dim, decoder_hidden_dim, pool_mlp_dim, bottleneck_dim)
-            self.decoder_mlp = _mlp(
-                [decoder_hidden_dim + bottleneck_dim, mlp_dim, decoder_hidden_dim], final_activation=True
-            )
+            self.decoder_mlp = mlp(decoder_hidden_dim + bottleneck_dim, [mlp_dim], decoder_hidden_dim, activation="relu",
+                                   final_activation=True)
         self.apply(_kaiming_linear)
 
     def encode(self, batch: dict[str, Any]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -558,7 +534,7 @@ class SocialGANCritic(nn.Module):
         future_dt: float = FUTURE_DT,
     ) -> None:
         super().__init__()
-        _check_positive(
+        check_positive(
             "SocialGANCritic", embedding_dim=embedding_dim, hidden_dim=hidden_dim, mlp_dim=mlp_dim,
             history_dt=history_dt, future_dt=future_dt,
         )
@@ -566,7 +542,7 @@ class SocialGANCritic(nn.Module):
         self.future_dt = float(future_dt)
         self.spatial_embedding = nn.Linear(2, embedding_dim)
         self.encoder = nn.LSTMCell(embedding_dim, hidden_dim)
-        self.classifier = _mlp([hidden_dim, mlp_dim, 1], final_activation=False)
+        self.classifier = mlp(hidden_dim, [mlp_dim], 1, activation="relu")
         self.apply(_kaiming_linear)
 
     def forward(self, batch: dict[str, Any], traj: Tensor) -> Tensor:

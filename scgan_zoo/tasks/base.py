@@ -15,10 +15,10 @@ from lightning.pytorch import LightningModule
 from torch import Tensor, nn
 from torchmetrics import MetricCollection
 
+from scgan_zoo.checks import check_counts
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.metrics import paper_metrics
 from scgan_zoo.models import create_model
-from scgan_zoo.tasks.hparams import check_counts
 from scgan_zoo.tasks.lightning_compat import instantiated_by_cli
 from scgan_zoo.tasks.predict_writer import prediction_output
 from scgan_zoo.tasks.randomness import seeded_rng, step_seed

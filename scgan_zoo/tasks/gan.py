@@ -49,10 +49,10 @@ from lightning.pytorch.cli import OptimizerCallable
 from torch import Tensor, nn
 from torch.optim import Optimizer
 
+from scgan_zoo.checks import check_counts
 from scgan_zoo.models import create_model
 from scgan_zoo.tasks import losses
 from scgan_zoo.tasks.base import ForecastTask
-from scgan_zoo.tasks.hparams import check_counts
 from scgan_zoo.tasks.lightning_compat import (
     instantiated_by_cli,
     not_counted_as_global_step,

@@ -13,9 +13,9 @@ from scgan_zoo.models.backbones import (
     history_feature_dim,
     history_features,
     make_double_differentiable,
-    mlp,
     replace_batchnorm,
 )
+from scgan_zoo.models.layers import mlp
 
 
 def test_history_features_zeroes_invalid_steps_and_appends_flags() -> None:

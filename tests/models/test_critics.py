@@ -10,7 +10,8 @@ from torch import nn
 
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.models.backbones import DCGANEncoder, receptive_field
-from scgan_zoo.models.critics import PlainLSTM, SceneCompliantCritic, TrajectoryCritic
+from scgan_zoo.models.critics import SceneCompliantCritic, TrajectoryCritic
+from scgan_zoo.models.layers import PlainLSTM
 from scgan_zoo.schema import FUTURE_STEPS
 from tests.conftest import TINY_RASTER
 

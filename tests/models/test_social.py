@@ -10,6 +10,7 @@ from torch.distributions import MultivariateNormal
 
 from scgan_zoo.models import create_model
 from scgan_zoo.models.gan import GANModel
+from scgan_zoo.models.layers import plain_lstm_cell
 from scgan_zoo.models.social import (
     PoolHiddenNet,
     SocialGAN,
@@ -18,7 +19,6 @@ from scgan_zoo.models.social import (
     SocialLSTM,
     bivariate_gaussian_nll,
     masked_velocities,
-    plain_lstm_cell,
     sample_bivariate_gaussian,
     social_grid_cells,
     social_tensor,
