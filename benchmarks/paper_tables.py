@@ -477,6 +477,34 @@ def collect(out: Path) -> dict[str, dict[str, Any]]:
     return {m: aggregate(recs) for m, recs in by_model.items()}
 
 
+def export_best(model: str, opts: argparse.Namespace, out: Path, tag: str) -> dict[str, Any]:
+    """Export the seed of ``model`` with the lowest validation ``--select-metric`` to the zoo's weights folder
+    and measure its test metrics from the exported file; returns what its zoo entry needs."""
+    from scgan_zoo.cli import cli_main
+    from scgan_zoo.zoo import WEIGHTS_DIR, export_checkpoint
+
+    runs = [json.loads(f.read_text()) for f in sorted((out / "runs").glob(f"{model}.seed*.json"))]
+    if not runs:
+        raise SystemExit(f"--export-best {model}: no finished run under {out / 'runs'}")
+    best = min(runs, key=lambda r: r["val_metrics"].get(opts.select_metric, math.inf))
+    # zoo names are <registered model>.<tag>: SC-GAN-l2 is the scgan model trained with the variety loss
+    name = f"scgan.l2_{tag}" if model == "scgan_l2" else f"{model}.{tag}"
+    dest = WEIGHTS_DIR / f"{name}.ckpt"
+    sha = export_checkpoint(Path(best["checkpoint"]), dest)
+    argv, sys.argv = sys.argv, sys.argv[:1]
+    try:
+        cli = cli_main(best["cli_args"], run=False)
+    finally:
+        sys.argv = argv
+    cli.trainer.limit_test_batches = 1.0
+    (metrics,) = cli.trainer.test(cli.model, datamodule=cli.datamodule, ckpt_path=str(dest), verbose=False)
+    return {"model": model, "name": name, "file": dest.name, "sha256": sha, "seed": best["seed"], "config": best["config"],
+            "generator_steps": best["generator_steps"], "learning_rates": best.get("learning_rates"),
+            "val_" + opts.select_metric: best["val_metrics"].get(opts.select_metric),
+            "test_metrics_from_file": {k.removeprefix("test/"): round(float(v), 4) for k, v in sorted(metrics.items())},
+            "seeds_compared": sorted(r["seed"] for r in runs)}
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data-config", type=Path, required=True, help="configs/data/<x>.yaml, merged after the model config")
@@ -513,6 +541,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--accelerator", default="cpu")
     p.add_argument("--report-only", action="store_true", help="run nothing: rewrite the tables from the run records")
+    p.add_argument("--export-best", nargs="*", default=[], metavar="MODEL",
+                   help="after the runs: export each model's best-on-validation seed to scgan_zoo/weights/<model>.<tag>.ckpt "
+                        "and measure its test metrics from that file (printed as JSON, for its zoo entry)")
+    p.add_argument("--export-tag", default=None, help="tag of the exported checkpoints (default: --name)")
     opts = p.parse_args(argv)
     opts.search_steps = opts.search_steps or opts.steps
     if not (opts.data_root / "manifest.json").is_file():
@@ -534,7 +566,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     write_tables(out, results, opts.tables)
     summary = {m: {"seeds": r["seeds"], "generator_steps": r["generator_steps"], **{
         k: round(r["metrics"][k], 4) for k, _ in COLUMNS if k in r["metrics"]}} for m, r in results.items()}
-    print(json.dumps({"out": str(out), "runs": summary}, indent=2))
+    exported = [export_best(m, opts, out, opts.export_tag or opts.name) for m in opts.export_best]
+    print(json.dumps({"out": str(out), "runs": summary, "exported": exported}, indent=2))
     return summary
 
 
