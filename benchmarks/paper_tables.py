@@ -246,7 +246,12 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int,
         print(f"[{result_path.stem}] evaluating the checkpoint {ckpt}", file=sys.stderr)
         model = type(model).load_from_checkpoint(ckpt, map_location="cpu")
     else:
-        last = work / "last.ckpt"
+        last, stamp = work / "last.ckpt", work / "args.json"
+        if last.is_file() and stamp.is_file() and json.loads(stamp.read_text()) != args:
+            raise SystemExit(f"{last}: a checkpoint of a run with other arguments; delete {work} or use another --name")
+        if last.is_file() and not stamp.is_file():
+            print(f"[{result_path.stem}] {last} has no args.json (an older run): resuming it as this run", file=sys.stderr)
+        atomic_write_text(stamp, json.dumps(args) + "\n")
         resume = str(last) if last.is_file() else None
         print(f"[{result_path.stem}] fit{' (resumed)' if resume else ''}: {' '.join(args)}", file=sys.stderr)
         t0 = time.perf_counter()
@@ -484,9 +489,11 @@ def export_best(model: str, opts: argparse.Namespace, out: Path, tag: str) -> di
     from scgan_zoo.zoo import WEIGHTS_DIR, export_checkpoint
 
     runs = [json.loads(f.read_text()) for f in sorted((out / "runs").glob(f"{model}.seed*.json"))]
+    runs = [r for r in runs if r.get("checkpoint") and math.isfinite(r["val_metrics"].get(opts.select_metric, math.nan))]
     if not runs:
-        raise SystemExit(f"--export-best {model}: no finished run under {out / 'runs'}")
-    best = min(runs, key=lambda r: r["val_metrics"].get(opts.select_metric, math.inf))
+        raise SystemExit(f"--export-best {model}: no finished, trained run with a finite validation "
+                         f"{opts.select_metric} under {out / 'runs'}")
+    best = min(runs, key=lambda r: r["val_metrics"][opts.select_metric])
     # zoo names are <registered model>.<tag>: SC-GAN-l2 is the scgan model trained with the variety loss
     name = f"scgan.l2_{tag}" if model == "scgan_l2" else f"{model}.{tag}"
     dest = WEIGHTS_DIR / f"{name}.ckpt"

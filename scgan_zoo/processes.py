@@ -11,24 +11,28 @@ Every process pool of the project (shard writing) and every DataLoader worker ru
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
+import functools
 import os
 import signal
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 _PR_SET_PDEATHSIG = 1
 
 
-def die_with_parent(sig: int = signal.SIGKILL) -> bool:
+def die_with_parent(sig: int = signal.SIGKILL, parent: int | None = None) -> bool:
     """Ask the kernel to send ``sig`` to this process when its parent exits (Linux); returns whether it could.
 
-    If the parent is already gone when this runs, the process kills itself with ``sig``.
+    ``parent``: the parent's pid as the parent saw it before starting this process; if the parent is
+    already gone when this runs (this process then has another parent), it kills itself with ``sig``.
     """
     if not sys.platform.startswith("linux"):
         return False
-    parent = os.getppid()
+    parent = os.getppid() if parent is None else parent
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
         if libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) != 0:
@@ -40,10 +44,29 @@ def die_with_parent(sig: int = signal.SIGKILL) -> bool:
     return True
 
 
-def init_worker(*_: Any) -> None:
-    """Initializer of worker processes (process pools, DataLoader ``worker_init_fn``): see the module docstring."""
-    die_with_parent()
+def init_worker(*_: Any, parent: int | None = None) -> None:
+    """Initializer of worker processes (see the module docstring); bind ``parent`` with `worker_initializer`."""
+    die_with_parent(parent=parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def worker_initializer() -> functools.partial:
+    """`init_worker` bound to this process's pid: the initializer to give a pool or a DataLoader it starts."""
+    return functools.partial(init_worker, parent=os.getpid())
+
+
+@contextlib.contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """Hold SIGINT back while the block runs (e.g. while a pool forks its workers, where a KeyboardInterrupt
+    raised in an at-fork handler is printed and dropped); a Ctrl-C meanwhile is delivered at its end."""
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def terminate_pool(pool: Any) -> None:

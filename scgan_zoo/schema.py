@@ -182,8 +182,14 @@ def check_sample_arrays(sample: Mapping[str, Any], shapes: SampleShapes | None =
         a = np.asarray(sample[key])
         if a.dtype.name not in dtypes:
             raise ValueError(f"{key}.npy: dtype {a.dtype.name}, expected {' or '.join(dtypes)}")
-        if a.dtype.kind == "f" and not np.isfinite(a).all():
-            raise ValueError(f"{key}.npy: {int((~np.isfinite(a)).sum())} non-finite values (NaN or inf)")
+        if a.dtype.kind == "f":
+            # An empty drivable region is stored as a field of +inf (its actor is left out of the off-road
+            # metrics); NaN, -inf, and infinities anywhere else are corruption.
+            bad = np.isnan(a) if key == "drivable_dist" else ~np.isfinite(a)
+            if key == "drivable_dist" and not bad.any() and np.isinf(a).any() and not np.isposinf(a).all():
+                bad = np.isinf(a)
+            if bad.any():
+                raise ValueError(f"{key}.npy: {int(bad.sum())} non-finite values (NaN or inf)")
     S, T, N = layout.history_steps, layout.future_steps, layout.max_neighbors
     expected: dict[str, tuple[int | None, ...]] = {
         "history": (S, STATE_DIM), "history_valid": (S,), "future": (T, 2), "future_valid": (T,),

@@ -148,3 +148,15 @@ def test_ctrl_c_stops_fit_while_it_writes_its_dataset(tmp_path: Path) -> None:
     wait_for(lambda: not any(alive(w) for w in workers), 5, "the workers to exit")
     tars, jsons, temps = shard_files(data)
     assert tars == jsons and not temps and len(tars) < 16
+
+
+def test_a_ctrl_c_while_the_pool_forks_is_not_lost() -> None:
+    # A SIGINT that arrives while a pool forks is held back and delivered once the pool exists.
+    from scgan_zoo.processes import interrupts_deferred
+
+    with pytest.raises(KeyboardInterrupt):
+        with interrupts_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # not raised here: the signal is pending
+            reached = True
+    assert reached

@@ -48,13 +48,18 @@ import webdataset as wds
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from scgan_zoo.data.shards import decode_sample, read_manifest, sample_name
-from scgan_zoo.processes import init_worker
+from scgan_zoo.processes import worker_initializer
 from scgan_zoo.schema import KEYS, SEGMENT_COLUMNS, TRAINING_KEYS, SampleShapes, check_drivable_arrays
 
 log = logging.getLogger(__name__)
 
 
 ARRAY_KEYS = ("history", "history_valid", "future", "future_valid", "neighbors", "neighbors_valid")
+
+
+def samples_of(url: str, handler: Any) -> Iterator[dict[str, Any]]:
+    """The raw samples (dicts of bytes per key) of one tar shard."""
+    return wds.tariterators.tarfile_samples(iter([{"url": url}]), handler=handler)
 
 
 def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
@@ -172,7 +177,10 @@ class ShardStream(IterableDataset):
         # with damaged shards, damaged shards. The main process reports them when a pass ends.
         self.counts_shared = multiprocessing.get_context().Array("q", 3, lock=True)
         self._raw_cache: dict[int, list[dict[str, Any]]] = {}
-        self._decoded_cache: dict[tuple[str, str], dict[str, Any]] = {}
+        self._decoded_cache: dict[tuple[str, str], dict[str, Any] | None] = {}
+        self._damage: dict[int, tuple[int, int | None]] = {}  # shard -> (samples read, samples lost or None)
+        self._reported_shards: set[int] = set()
+        self._reported_samples: set[tuple[str, str]] = set()
 
     def __len__(self) -> int:
         if self.train:
@@ -217,7 +225,9 @@ class ShardStream(IterableDataset):
             elif self.train:  # by sample: every slot must walk the shards in the same order
                 random.Random(f"{self.seed}-{self.epoch}-pass{pass_index}").shuffle(mine)
             index = yielded = 0
-            for sample in itertools.chain.from_iterable(self._shard_samples(i) for i in mine):
+            # A damaged shard is counted by one slot only (in by-sample mode every slot reads every shard).
+            shards = (self._shard_samples(i, by_shard or i % slots == slot) for i in mine)
+            for sample in itertools.chain.from_iterable(shards):
                 if by_shard or index % slots == slot:
                     yielded += 1
                     yield sample
@@ -226,6 +236,13 @@ class ShardStream(IterableDataset):
                 return
             if yielded == 0:
                 raise RuntimeError(f"no readable samples in shards {[self.urls[i] for i in mine]}")
+
+    def use_context(self, context: Any) -> None:
+        """Create the shared skip counts in ``context`` (a start method name or a multiprocessing context), the
+        one the DataLoader starts its workers with."""
+        if isinstance(context, str):
+            context = multiprocessing.get_context(context)
+        self.counts_shared = context.Array("q", 3, lock=True)
 
     def _count(self, corrupt: int = 0, lost: int = 0, shards: int = 0) -> None:
         with self.counts_shared.get_lock():
@@ -238,36 +255,45 @@ class ShardStream(IterableDataset):
         return {"corrupt_samples": corrupt, "samples_in_damaged_shards": lost, "damaged_shards": shards}
 
     def reset_skip_counts(self) -> None:
+        """Start a pass: zero the shared counts (main process; each worker starts with a fresh copy)."""
         with self.counts_shared.get_lock():
             self.counts_shared[:] = [0, 0, 0]
+        self._reported_shards, self._reported_samples = set(), set()
 
-    def _counted(self, i: int, samples: Iterator[dict[str, Any]]) -> Iterator[dict[str, Any]]:
-        """``samples`` of shard ``i``; a shard that ends before its manifest count, or with a read error,
-        is counted as damaged with the samples it lost."""
+    def _read(self, i: int, count: bool) -> Iterator[dict[str, Any]]:
+        """The raw samples of shard ``i`` from its URL; a shard that ends before its manifest count, or with a
+        read error, is damaged: its lost samples are remembered (`_damage`) and, with ``count``, reported."""
         self._read_failed, self._current_url = False, self.urls[i]
         n = 0
-        for s in samples:
+        for s in samples_of(self.urls[i], self._handle_read_error):
             n += 1
             yield s
         expected = self.counts[i] if self.counts is not None else None
         if self._read_failed or (expected is not None and n < expected):
-            lost = max(0, expected - n) if expected is not None else 0
-            self._count(lost=lost, shards=1)
-            log.warning("shard %s: %s of %s samples readable (%s lost)", self.urls[i], n,
-                        expected if expected is not None else "?", lost if expected is not None else "?")
+            self._damage[i] = (n, max(0, expected - n) if expected is not None else None)
+        if count:
+            self._report_damage(i)
 
-    def _shard_samples(self, i: int) -> Iterator[dict[str, Any]]:
-        """The raw samples of shard ``i`` (read once and kept with ``in_memory``)."""
-        if i in self._raw_cache:
-            return iter(self._raw_cache[i])
-        samples = self._counted(
-            i, wds.tariterators.tarfile_samples(iter([{"url": self.urls[i]}]), handler=self._handle_read_error)
-        )
+    def _report_damage(self, i: int) -> None:
+        """Count shard ``i``'s losses, once per pass of the loader (`reset_skip_counts` starts a pass)."""
+        if i not in self._damage or i in self._reported_shards:
+            return
+        self._reported_shards.add(i)
+        n, lost = self._damage[i]
+        self._count(lost=lost or 0, shards=1)
+        expected = "?" if lost is None else n + lost
+        log.warning("shard %s: %s of %s samples readable (%s lost)", self.urls[i], n, expected, "?" if lost is None else lost)
+
+    def _shard_samples(self, i: int, count: bool) -> Iterator[dict[str, Any]]:
+        """The raw samples of shard ``i`` (read once and kept with ``in_memory``); ``count``: this slot reports
+        the shard's damage."""
         if not self.in_memory:
-            return samples
-        kept = [k for k in self.keys] + ["__key__", "__url__"]
-        self._raw_cache[i] = [{k: s[k] for k in kept if k in s} | {k: s[k] for k in s if k not in KEYS}
-                              for s in samples]
+            return self._read(i, count)
+        if i not in self._raw_cache:
+            kept = [*self.keys, "__key__", "__url__"]
+            self._raw_cache[i] = [{k: s[k] for k in kept if k in s} for s in self._read(i, count=False)]
+        if count:
+            self._report_damage(i)
         return iter(self._raw_cache[i])
 
     def _handle_read_error(self, exn: Exception) -> bool:
@@ -296,21 +322,36 @@ class ShardStream(IterableDataset):
         for r in raw:
             cache_key = (str(r.get("__url__")), str(r.get("__key__")))
             if cache_key in self._decoded_cache:
-                yield self._decoded_cache[cache_key]
+                sample = self._decoded_cache[cache_key]
+                if sample is None:  # corrupt, logged when it was first decoded
+                    self._skip_corrupt(cache_key, None)
+                    continue
+                yield sample
                 continue
             try:
                 sample = decode_sample(r, self.keys, self.layout)
             except ValueError as e:
                 if self.strict:
                     raise ValueError(f"corrupt sample (strict=True): {e}") from None
-                self._count(corrupt=1)
-                log.warning("skipping corrupt sample: %s", e)
-                continue
+                self._skip_corrupt(cache_key, e)
+                sample = None
             if self.in_memory:
                 self._decoded_cache[cache_key] = sample
-            yield sample
+                for k in [k for k in r if not k.startswith("__")]:  # the decoded arrays replace the bytes
+                    del r[k]
+            if sample is not None:
+                yield sample
+
+    def _skip_corrupt(self, key: tuple[str, str], error: Exception | None) -> None:
+        """Count a corrupt sample once per pass of the loader (log it when first found)."""
+        if error is not None:
+            log.warning("skipping corrupt sample: %s", error)
+        if key not in self._reported_samples:
+            self._reported_samples.add(key)
+            self._count(corrupt=1)
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
+        self._reported_shards, self._reported_samples = set(), set()  # this worker's pass
         slot, slots, wid, nw = self._slot()
         rng = random.Random(f"{self.seed}-{self.epoch}-{slot}")
         raw = self._raw_samples(slot, slots, rng, cycle=self.train)
@@ -349,7 +390,9 @@ class ResumableLoader(DataLoader):
         # Its own generator: creating an iterator then never draws on the global torch RNG, so the
         # random numbers of training (noise, penalty epsilons) do not depend on epoch boundaries.
         kwargs.setdefault("generator", torch.Generator().manual_seed(dataset.seed))
-        kwargs.setdefault("worker_init_fn", init_worker)  # workers die with the main process, leave Ctrl-C to it
+        kwargs.setdefault("worker_init_fn", worker_initializer())  # workers die with the main process, leave Ctrl-C to it
+        if kwargs.get("multiprocessing_context") is not None:  # the shared skip counts must come from the workers' context
+            dataset.use_context(kwargs["multiprocessing_context"])
         super().__init__(dataset, batch_size=None, persistent_workers=False, **kwargs)
         self._next_epoch = 0
         self._resume: tuple[int, int] | None = None

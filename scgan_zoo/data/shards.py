@@ -33,7 +33,7 @@ import numpy as np
 import shapely
 
 from scgan_zoo.io import atomic_path, atomic_write_bytes, remove_stale_temps
-from scgan_zoo.processes import init_worker, terminate_pool
+from scgan_zoo.processes import interrupts_deferred, terminate_pool, worker_initializer
 from scgan_zoo.scene import Scene
 from scgan_zoo.schema import (
     KEYS,
@@ -328,15 +328,18 @@ def write_dataset(
         # Workers die with this process and leave Ctrl-C to it (scgan_zoo.processes); on any exception
         # here, KeyboardInterrupt included, the pool is stopped at once and the workers' partial shards
         # (temporary files) are removed: only complete shards stay, and a rerun resumes.
-        pool = multiprocessing.Pool(processes=workers, initializer=init_worker)
+        pool = None
         try:
+            with interrupts_deferred():  # a Ctrl-C while forking would be lost in the fork handlers
+                pool = multiprocessing.Pool(processes=workers, initializer=worker_initializer())
             run = functools.partial(_run_job, out=str(out), load_scene=load_scene, cfg=config)
             for k, r in enumerate(pool.imap(run, todo), 1 + offset):
                 say(f"[{k}/{total}] {r['split']}/{r['name']}: {r['samples']} samples")
             pool.close()
             pool.join()
         except BaseException:
-            terminate_pool(pool)
+            if pool is not None:
+                terminate_pool(pool)
             for split in refs_by_split:
                 remove_stale_temps(out / split)
             raise

@@ -307,8 +307,8 @@ class TrajectoryCritic(nn.Module):
             _, (feats, _) = self.encoder(self._sequence(batch, traj))
         if self.scene_net is not None:
             raster = batch["raster"]
-            _check_raster(type(self).__name__, raster, traj.shape[0], self.raster_channels,
-                          (self.geometry.height, self.geometry.width))
+            hw = (self.geometry.height, self.geometry.width) if self.scene_head is not None else None  # pooling: any size
+            _check_raster(type(self).__name__, raster, traj.shape[0], self.raster_channels, hw)
             scene = self.scene_features(raster.to(traj.dtype))
             feats = torch.cat((feats, scene), dim=1)
         return self.head(feats).squeeze(1)

@@ -390,3 +390,56 @@ def test_strict_error_is_one_message_not_a_tuple(dataset):
 def test_bad_loader_sizes_fail_at_construction(dataset, option, value):
     with pytest.raises(ValueError, match=f"{option} must be an integer"):
         TrajectoryDataModule(root=str(dataset), **{option: value})
+
+
+def test_a_damaged_shard_is_counted_once_when_every_slot_reads_it(tmp_path, caplog):
+    # One shard, two workers: by-sample mode, both read the whole shard; its loss is counted once.
+    write_fake_dataset(tmp_path, {"val": [5]})
+    shard = tmp_path / "val" / "shard-000000.tar"
+    data = shard.read_bytes()
+    shard.write_bytes(data[: len(data) // 2])
+    dm = TrajectoryDataModule(root=str(tmp_path), batch_size=2, num_workers=2)
+    with caplog.at_level(logging.WARNING):
+        n = len(keys_of(list(dm.val_dataloader())))
+    counts = dm.val_dataloader().dataset.skip_counts()
+    assert counts["damaged_shards"] == 1
+    assert counts["samples_in_damaged_shards"] + counts["corrupt_samples"] == 5 - n
+
+
+def test_in_memory_counts_bad_data_in_every_pass_and_logs_it_once(dataset, caplog):
+    samples = [fake_sample("train0", a, 10) for a in range(6)]
+    samples[1]["future"] = np.full((8, 2), np.nan, np.float32)
+    write_shard(dataset / "train" / "shard-000000.tar", (encode_sample(s) for s in samples))
+    dm = TrajectoryDataModule(root=str(dataset), batch_size=3, num_workers=0, in_memory=True, epoch_batches=14)
+    loader = dm.train_dataloader()
+    with caplog.at_level(logging.WARNING):
+        for _ in range(3):
+            list(loader)
+            assert loader.dataset.skip_counts()["corrupt_samples"] == 1  # once per pass (42 samples: 2 rounds of the data)
+    assert caplog.text.count("skipping corrupt sample") == 1
+
+
+def test_an_empty_drivable_region_is_a_valid_sample():
+    # Empty regions are stored as a field of +inf (the off-road metrics leave their actor out).
+    from scgan_zoo.schema import check_sample_arrays
+
+    check_sample_arrays({"drivable_dist": np.full((3, 3), np.inf, np.float16)})
+    for bad in (np.float16(np.nan), -np.inf):
+        field = np.zeros((3, 3), np.float16)
+        field[1, 1] = bad
+        with pytest.raises(ValueError, match="drivable_dist.npy: 1 non-finite"):
+            check_sample_arrays({"drivable_dist": field})
+    mixed = np.zeros((3, 3), np.float16)
+    mixed[0, 0] = np.inf
+    with pytest.raises(ValueError, match="non-finite"):
+        check_sample_arrays({"drivable_dist": mixed})
+
+
+def test_skip_counts_follow_the_loaders_start_method(dataset):
+    from scgan_zoo.data.datamodule import ResumableLoader
+
+    (dataset / "val" / "shard-000001.tar").write_bytes(b"garbage" * 50)
+    stream = TrajectoryDataModule(root=str(dataset), batch_size=2, num_workers=1).make_stream("val", train=False)
+    loader = ResumableLoader(stream, num_workers=1, multiprocessing_context="spawn")
+    assert len(keys_of(list(loader))) == 5
+    assert loader.dataset.skip_counts()["damaged_shards"] == 1
