@@ -44,11 +44,17 @@ def wait_for(cond, timeout: float, what: str) -> None:
         time.sleep(0.05)
 
 
+def _sigint_default() -> None:
+    # A shell that starts jobs in the background (CI, nohup) ignores SIGINT for them, and Python then installs
+    # no KeyboardInterrupt handler: give the child the disposition an interactive terminal would.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_synth(out: Path) -> subprocess.Popen:
     # A session of its own, so that killpg reaches it and its workers like a terminal's Ctrl-C.
     return subprocess.Popen([sys.executable, "-m", "scgan_zoo", "data", "synth", "--out", str(out), *SYNTH],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
-                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+                            env={**os.environ, "OMP_NUM_THREADS": "1"}, preexec_fn=_sigint_default)
 
 
 def shard_files(out: Path) -> tuple[set[str], set[str], list[Path]]:
@@ -138,7 +144,8 @@ def test_ctrl_c_stops_fit_while_it_writes_its_dataset(tmp_path: Path) -> None:
     cfg = tmp_path / "fit.yaml"
     cfg.write_text(yaml.safe_dump(config))
     proc = subprocess.Popen([sys.executable, "-m", "scgan_zoo", "fit", "--config", str(cfg)], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, start_new_session=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+                            stderr=subprocess.STDOUT, start_new_session=True, env={**os.environ, "OMP_NUM_THREADS": "1"},
+                            preexec_fn=_sigint_default)
     wait_for(lambda: any(data.glob("train/shard-*.json")), 120, "the first complete shard")
     workers = children(proc.pid)
     os.killpg(proc.pid, signal.SIGINT)
@@ -154,9 +161,13 @@ def test_a_ctrl_c_while_the_pool_forks_is_not_lost() -> None:
     # A SIGINT that arrives while a pool forks is held back and delivered once the pool exists.
     from scgan_zoo.processes import interrupts_deferred
 
-    with pytest.raises(KeyboardInterrupt):
-        with interrupts_deferred():
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.05)  # not raised here: the signal is pending
-            reached = True
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # even where the shell ignores SIGINT
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts_deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)  # not raised here: the signal is pending
+                reached = True
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert reached
