@@ -18,6 +18,7 @@ import functools
 import os
 import signal
 import sys
+import threading
 from collections.abc import Iterator
 from typing import Any
 
@@ -57,16 +58,23 @@ def worker_initializer() -> functools.partial:
 
 @contextlib.contextmanager
 def interrupts_deferred() -> Iterator[None]:
-    """Hold SIGINT back while the block runs (e.g. while a pool forks its workers, where a KeyboardInterrupt
-    raised in an at-fork handler is printed and dropped); a Ctrl-C meanwhile is delivered at its end."""
-    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
+    """Hold a Ctrl-C back while the block runs and deliver it at its end.
+
+    Around a pool's forking: a KeyboardInterrupt raised inside an at-fork handler is printed and dropped,
+    and the pool would go on. The SIGINT handler is swapped for one that only records the signal (a mask
+    would not do: the kernel may hand the signal to another thread); only the main thread can do this.
+    """
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    pending: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        signal.signal(signal.SIGINT, previous)
+        if pending and callable(previous):  # Python's handler raises KeyboardInterrupt here
+            previous(signal.SIGINT, None)
 
 
 def terminate_pool(pool: Any) -> None:
