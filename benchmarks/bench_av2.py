@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> dict:
         n_read, t0 = 0, time.perf_counter()
         for split in SPLITS:
             for batch in dm._loader(split, train=False):
-                n_read += batch["history"].shape[0]
+                n_read += len(batch)
         read_s = time.perf_counter() - t0
     finally:
         if args.out is None:

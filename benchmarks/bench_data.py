@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> dict:
                                       epoch_batches=args.read_batches, shuffle_buffer=256)
             n, t0 = 0, time.perf_counter()
             for batch in dm.train_dataloader():
-                n += batch["history"].shape[0]
+                n += len(batch)
             read[f"workers_{nw}"] = round(n / (time.perf_counter() - t0), 1)
     finally:
         if args.out is None:

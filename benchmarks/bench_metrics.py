@@ -94,7 +94,8 @@ def main() -> None:
     device = torch.device(args.device)
     fields = collate_drivable([base_fields[i].sample_entries() for i in pick])
     dist_field = fields["drivable_dist"].float().to(device)
-    refinement = BoundaryRefinement(*(fields[k].to(device) for k in BoundaryRefinement.KEYS))
+    refinement = BoundaryRefinement(*(fields[k].to(device) for k in ("drivable_kink_index", "drivable_kink_segments",
+                                                                      "drivable_segments")))
     preds = torch.from_numpy(np.stack([predicted_points(rng, K, T, args.spread) for _ in pick])).float().to(device)
     points = preds.reshape(B, K * T, 2)
     n_points = B * K * T

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import torch
 
+from scgan_zoo.batch import Batch, DrivableRegions
 from scgan_zoo.cli import cli_main
 from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 
@@ -43,20 +44,17 @@ def synthetic_batch(batch_size: int, height: int, width: int, field: tuple[int, 
     history = torch.zeros(batch_size, HISTORY_STEPS, STATE_DIM)
     history[..., 0] = speed * torch.linspace(-0.4, 0, HISTORY_STEPS)
     history[..., 2] = speed
-    batch = {
-        "raster": torch.rand(batch_size, 3, height, width, generator=g),
-        "history": history,
-        "history_valid": torch.ones(batch_size, HISTORY_STEPS, dtype=torch.bool),
-        "future": torch.stack([speed * t, torch.zeros(batch_size, FUTURE_STEPS)], -1),
-        "future_valid": torch.ones(batch_size, FUTURE_STEPS, dtype=torch.bool),
-        "neighbors": torch.zeros(batch_size, 16, HISTORY_STEPS, STATE_DIM),
-        "neighbors_valid": torch.zeros(batch_size, 16, HISTORY_STEPS, dtype=torch.bool),
-        "drivable_dist": torch.zeros(batch_size, *field),
-    }
-    batch = {k: v.to(device) for k, v in batch.items()}
-    batch["drivable"] = [b""] * batch_size
-    batch["meta"] = [{} for _ in range(batch_size)]
-    return batch
+    batch = Batch(
+        raster=torch.rand(batch_size, 3, height, width, generator=g),
+        history=history,
+        history_valid=torch.ones(batch_size, HISTORY_STEPS, dtype=torch.bool),
+        future=torch.stack([speed * t, torch.zeros(batch_size, FUTURE_STEPS)], -1),
+        future_valid=torch.ones(batch_size, FUTURE_STEPS, dtype=torch.bool),
+        neighbors=torch.zeros(batch_size, 16, HISTORY_STEPS, STATE_DIM),
+        neighbors_valid=torch.zeros(batch_size, 16, HISTORY_STEPS, dtype=torch.bool),
+        drivable=DrivableRegions([b""] * batch_size, torch.zeros(batch_size, *field)),
+    )
+    return batch.to(device)
 
 
 def batches(mode: str, args: argparse.Namespace, dm_hparams: dict, batch_size: int, height: int, width: int,
@@ -67,7 +65,6 @@ def batches(mode: str, args: argparse.Namespace, dm_hparams: dict, batch_size: i
         while True:
             yield batch
     from scgan_zoo.data import TrajectoryDataModule
-    from scgan_zoo.data.datamodule import to_float_batch
 
     dm = TrajectoryDataModule(root=str(args.data), batch_size=batch_size, num_workers=args.num_workers,
                               shuffle_buffer=dm_hparams.get("shuffle_buffer", 500), seed=0,
@@ -78,8 +75,7 @@ def batches(mode: str, args: argparse.Namespace, dm_hparams: dict, batch_size: i
             pass
     while True:
         for b in loader:
-            b = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in b.items()}
-            yield to_float_batch(b)
+            yield b.to(device).to_float()
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -127,7 +123,7 @@ def main(argv: list[str] | None = None) -> dict:
         samples = task.model.generator(batch, num_samples=k)
         loss = task.generator_loss_fn(task.model.critic(batch, samples[:, 0]), weight)
         if task.hparams.variety_loss_weight > 0:
-            loss = loss + task.hparams.variety_loss_weight * task.variety_loss_fn(samples, real, batch["future_valid"])[0]
+            loss = loss + task.hparams.variety_loss_weight * task.variety_loss_fn(samples, real, batch.future_valid)[0]
         gen_opt.zero_grad()
         loss.backward()
         gen_opt.step()

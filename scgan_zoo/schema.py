@@ -30,14 +30,14 @@ off-road lookup exact where interpolating the field is not (`render.distance_fie
 index dtype is int32 when the segment table has more than 32767 rows (segments plus two per ring).
 A kink cell stored with -1 rows is left to the exact path.
 
-In a collated batch the keys lose their extension (``raster``, ``history``, ...): ``raster`` is
-float32 [B, 3, H, W] in [0, 1], arrays become tensors with a leading batch dimension,
-``drivable_dist`` becomes float32, ``drivable`` is a list of WKB bytes and ``meta`` a list of dicts.
-The kink cells become an index map ``drivable_kink_index`` [B, Hd, Wd] (int16, int32 beyond 32766
-kink cells): at a kink cell's top-left centre its row in ``drivable_kink_segments`` int32
-[B, 1 + Nk, 4] (row 0 is unused; [B, 2, 1] when no sample has kink cells), else 0;
-``drivable_kink_segments`` and ``drivable_segments`` float32 [B, S, 9] are zero-padded to the batch
-maximum (at least one row).
+In a collated batch (`scgan_zoo.batch.Batch`, made by `Batch.from_dict` from these keys without
+their extension) the arrays become tensors with a leading batch dimension: ``raster`` uint8
+[B, 3, H, W] (float32 in [0, 1] after `Batch.to_float`), ``drivable_dist`` float16 (float32 after it),
+``drivable`` a list of WKB bytes and ``meta`` a list of dicts. The kink cells become an index map
+``drivable_kink_index`` [B, Hd, Wd] (int16, int32 beyond 32766 kink cells): at a kink cell's
+top-left centre its row in ``drivable_kink_segments`` int32 [B, 1 + Nk, 4] (row 0 is unused;
+[B, 2, 1] when no sample has kink cells), else 0; ``drivable_kink_segments`` and
+``drivable_segments`` float32 [B, S, 9] are zero-padded to the batch maximum (at least one row).
 """
 
 from __future__ import annotations

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.render.distance_field import KINK_CORNERS
 from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, SEGMENT_COLUMNS, STATE_DIM
@@ -28,14 +30,19 @@ def av2_sample() -> Path:
     return AV2_SAMPLE
 
 
-def random_batch(
+def random_batch(*args: Any, **kwargs: Any) -> Batch:
+    """`random_batch_dict` as a `Batch`."""
+    return Batch.from_dict(random_batch_dict(*args, **kwargs))
+
+
+def random_batch_dict(
     batch_size: int = 4,
     raster: RasterGeometry = TINY_RASTER,
     field: RasterGeometry = TINY_FIELD,
     max_neighbors: int = 3,
     seed: int = 0,
-) -> dict:
-    """A batch with the collated schema's keys, shapes and dtypes (random content, for model tests)."""
+) -> dict[str, Any]:
+    """The collated schema's keys, shapes and dtypes (random content, for model tests), as a dict."""
     g = torch.Generator().manual_seed(seed)
     B = batch_size
     t = torch.linspace(-0.4, 4.0, HISTORY_STEPS + FUTURE_STEPS)

@@ -1,6 +1,6 @@
 """The package's layers import downwards only, and no module imports another module's private names.
 
-Layers, bottom to top (README "Layers"): geometry, schema, io, processes, checks -> scene -> sources, render ->
+Layers, bottom to top (README "Layers"): geometry, schema, batch, io, processes, checks -> scene -> sources, render ->
 data -> models, metrics -> tasks, viz -> zoo -> cli. A module may import its own layer or lower ones.
 """
 
@@ -13,7 +13,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "scgan_zoo"
 LAYERS = [
-    {"geometry", "schema", "io", "processes", "checks"},
+    {"geometry", "schema", "batch", "io", "processes", "checks"},
     {"scene"},
     {"sources", "render"},
     {"data"},

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import torch
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.data import TrajectoryDataModule
 from scgan_zoo.data.build import Av2DatasetConfig, write_av2_dataset
-from scgan_zoo.data.datamodule import to_float_batch
 from scgan_zoo.data.samples import SampleBuilder, eligible_targets
 from scgan_zoo.data.shards import SPLITS
 from scgan_zoo.geometry import RasterGeometry
@@ -33,8 +33,9 @@ ON_ROAD_TOL = 0.1  # metres; see test_ground_truth_futures_are_on_road
 LATERAL = 2.0  # metres of final lateral offset for a future to differ from its mirror image
 
 
-def _concat(batches: list[dict]) -> dict:
+def _concat(batches: list[Batch]) -> Batch:
     """One batch from several; the padded kink-cell tables are padded to the longest (rows stay valid)."""
+    batches = [b.to_dict() for b in batches]
     out = {}
     for k, v in batches[0].items():
         if k in ("drivable_kink_segments", "drivable_segments"):
@@ -46,11 +47,11 @@ def _concat(batches: list[dict]) -> dict:
             out[k] = torch.cat([b[k] for b in batches])
         else:
             out[k] = [x for b in batches for x in b[k]]
-    return out
+    return Batch.from_dict(out)
 
 
 @pytest.fixture(scope="module")
-def av2_batch(tmp_path_factory) -> dict:
+def av2_batch(tmp_path_factory) -> Batch:
     """Every sample of the converted sample as one float batch (raster [B, 3, H, W] in [0, 1])."""
     if not AV2_SAMPLE.is_dir():
         pytest.skip(f"Argoverse 2 sample not found at {AV2_SAMPLE}")
@@ -60,12 +61,12 @@ def av2_batch(tmp_path_factory) -> dict:
                            raster_resolution=RASTER.resolution, raster_origin=RASTER.origin)
     write_av2_dataset(AV2_SAMPLE, out, cfg)
     dm = TrajectoryDataModule(root=str(out), batch_size=64, num_workers=0)
-    batches = [to_float_batch(b) for split in SPLITS for b in dm._loader(split, train=False)]
+    batches = [b.to_float() for split in SPLITS for b in dm._loader(split, train=False)]
     return _concat(batches)
 
 
-def _field(batch: dict) -> RasterGeometry:
-    return RasterGeometry.from_dict(batch["meta"][0]["drivable_dist_geometry"])
+def _field(batch: Batch) -> RasterGeometry:
+    return batch.drivable.geometry
 
 
 def _noisy(future: torch.Tensor, scale: float, seed: int, k: int = 4) -> torch.Tensor:
@@ -81,17 +82,17 @@ def _noisy(future: torch.Tensor, scale: float, seed: int, k: int = 4) -> torch.T
 # ----------------------------------------------------------------------------- metrics
 @pytest.mark.parametrize("refined", [True, False], ids=["stored-kink-cells", "runtime-kink-test"])
 @pytest.mark.parametrize("scale", [0.0, 1.0, 4.0])
-def test_fast_offroad_distance_matches_exact_inside_field(av2_batch: dict, scale: float, refined: bool) -> None:
-    fut = av2_batch["future"]
+def test_fast_offroad_distance_matches_exact_inside_field(av2_batch: Batch, scale: float, refined: bool) -> None:
+    fut = av2_batch.future
     preds = _noisy(fut, scale, seed=1) if scale else fut[:, None]
     B, K, T, _ = preds.shape
     pts = preds.reshape(B, K * T, 2)
     field = _field(av2_batch)
-    exact, nonempty = exact_offroad_distance(pts.double(), av2_batch["drivable"])
-    refinement = BoundaryRefinement.from_batch(av2_batch) if refined else None
+    exact, nonempty = exact_offroad_distance(pts.double(), av2_batch.drivable.wkb)
+    refinement = BoundaryRefinement.from_regions(av2_batch.drivable) if refined else None
     assert refinement is not None or not refined  # the datamodule's batches carry the kink cells
     fast, nonempty_fast, fallback = fast_offroad_distance(
-        pts, av2_batch["drivable_dist"], field, av2_batch["drivable"], return_fallback=True, refinement=refinement
+        pts, av2_batch.drivable.dist, field, av2_batch.drivable.wkb, return_fallback=True, refinement=refinement
     )
     assert torch.equal(nonempty, nonempty_fast) and bool(nonempty.all())
     rc = field.to_pixel(pts)
@@ -111,17 +112,17 @@ def test_fast_offroad_distance_matches_exact_inside_field(av2_batch: dict, scale
     assert abs(float(ord_fast.compute()) - float(ord_exact.compute())) <= 0.01
 
 
-def test_points_outside_field_fall_back_to_exact(av2_batch: dict) -> None:
+def test_points_outside_field_fall_back_to_exact(av2_batch: Batch) -> None:
     field = _field(av2_batch)
     ext = field.extent
-    fut = av2_batch["future"]
+    fut = av2_batch.future
     B = fut.shape[0]
     # Beyond each edge of the field, and a far point in the corner.
     offsets = torch.tensor([[ext["ahead"] + 5, 0.0], [-ext["behind"] - 5, 0.0], [0.0, ext["left"] + 5],
                             [0.0, -ext["right"] - 5], [300.0, -400.0]])
     pts = (fut[:, -1:, :] + offsets[None]).reshape(B, -1, 2)
-    exact, _ = exact_offroad_distance(pts.double(), av2_batch["drivable"])
-    fast, _, fallback = fast_offroad_distance(pts, av2_batch["drivable_dist"], field, av2_batch["drivable"],
+    exact, _ = exact_offroad_distance(pts.double(), av2_batch.drivable.wkb)
+    fast, _, fallback = fast_offroad_distance(pts, av2_batch.drivable.dist, field, av2_batch.drivable.wkb,
                                               return_fallback=True)
     rc = field.to_pixel(pts)
     outside = (rc[..., 0] < 0) | (rc[..., 0] > field.height - 1) | (rc[..., 1] < 0) | (rc[..., 1] > field.width - 1)
@@ -129,10 +130,10 @@ def test_points_outside_field_fall_back_to_exact(av2_batch: dict) -> None:
     torch.testing.assert_close(fast[outside].double(), exact[outside], rtol=1e-6, atol=1e-4)
     assert float(exact[:, -1].min()) > 100  # the far corner is really far: no clamping to the field edge
     with pytest.raises(ValueError, match="drivable_wkb"):
-        fast_offroad_distance(pts, av2_batch["drivable_dist"], field, None)
+        fast_offroad_distance(pts, av2_batch.drivable.dist, field, None)
 
 
-def test_ground_truth_futures_are_on_road(av2_batch: dict) -> None:
+def test_ground_truth_futures_are_on_road(av2_batch: Batch) -> None:
     """Ground truth of moving vehicles lies in their drivable region for >= 90% of the points.
 
     On-road = exact distance <= 0.1 m: it absorbs centimetre seams between the unioned lane
@@ -147,17 +148,17 @@ def test_ground_truth_futures_are_on_road(av2_batch: dict) -> None:
     a merge cutting 1.6 m across the bus-lane connector that precedes the lane it merges into,
     which the forward walk reached only through an oncoming-lane chain).
     """
-    fut, valid = av2_batch["future"], av2_batch["future_valid"]
-    dist, nonempty = exact_offroad_distance(fut.double(), av2_batch["drivable"])
+    fut, valid = av2_batch.future, av2_batch.future_valid
+    dist, nonempty = exact_offroad_distance(fut.double(), av2_batch.drivable.wkb)
     assert bool(nonempty.all())
     on = (dist <= ON_ROAD_TOL) & valid
     fraction = float(on.sum()) / float(valid.sum())
     assert fraction >= 0.9
-    status = np.array([m["drivable_status"] for m in av2_batch["meta"]])
+    status = np.array([m["drivable_status"] for m in av2_batch.meta])
     lane = torch.from_numpy(status == "lane_graph")
     assert float(on[lane].sum()) / float(valid[lane].sum()) >= 0.95
-    assert {m["object_type"] for m in av2_batch["meta"]} <= {"vehicle", "bus"}
-    speed = av2_batch["history"][:, -1, 2]
+    assert {m["object_type"] for m in av2_batch.meta} <= {"vehicle", "bus"}
+    speed = av2_batch.history[:, -1, 2]
     travelled = torch.linalg.vector_norm(fut[:, -1], dim=-1)
     assert float(travelled.median()) > 5.0 and float(speed.max()) > 5.0  # moving vehicles, not parked ones
 
@@ -208,12 +209,12 @@ def _check_alignment(
     return float(gt.mean()), float(mirror.mean()), off_ratio
 
 
-def test_rasterized_future_overlaps_road_more_than_its_mirror_av2(av2_batch: dict) -> None:
+def test_rasterized_future_overlaps_road_more_than_its_mirror_av2(av2_batch: Batch) -> None:
     # Measured on the sample (34 turning futures): on-road share 0.91 vs 0.79 for the mirror,
     # off-road share 0.086 vs 0.21 (ratio 2.5).
-    geometry = RasterGeometry.from_dict(av2_batch["meta"][0]["raster_geometry"])
+    geometry = RasterGeometry.from_dict(av2_batch.meta[0]["raster_geometry"])
     assert geometry == RASTER
-    _check_alignment(av2_batch["future"], av2_batch["raster"], geometry, min_off_ratio=1.8, min_on_ratio=1.1)
+    _check_alignment(av2_batch.future, av2_batch.raster, geometry, min_off_ratio=1.8, min_on_ratio=1.1)
 
 
 def test_rasterized_future_overlaps_road_more_than_its_mirror_synthetic() -> None:
@@ -229,12 +230,12 @@ def test_rasterized_future_overlaps_road_more_than_its_mirror_synthetic() -> Non
     _check_alignment(torch.stack(futures), torch.stack(rasters), RASTER, min_off_ratio=2.0, min_on_ratio=1.03)
 
 
-def test_target_red_at_actor_pixel_and_heading_up(av2_batch: dict) -> None:
+def test_target_red_at_actor_pixel_and_heading_up(av2_batch: Batch) -> None:
     """The target's footprint is red at the actor pixel, and its 0.5 s-ahead point is straight up."""
     row, col = (int(round(v)) for v in RASTER.actor_pixel)
-    px = av2_batch["raster"][:, :, row, col]
+    px = av2_batch.raster[:, :, row, col]
     assert bool(((px[:, 0] > 0.9) & (px[:, 1] < 0.1) & (px[:, 2] < 0.1)).all())
-    first = av2_batch["future"][:, 0]
+    first = av2_batch.future[:, 0]
     moving = torch.linalg.vector_norm(first, dim=-1) > 2.0
     angle = torch.atan2(first[moving, 1], first[moving, 0]).abs()
     assert float(angle.median()) < math.radians(5)

@@ -24,9 +24,9 @@ knows); splitting, shuffling, epoch length and resumption are done here, determi
   the loader's workers and reported once per pass over a split, when it ends. ``strict=True`` raises
   instead, naming the shard, key and field.
 
-Batches are dicts (see `scgan_zoo.schema`). To keep worker-to-main-process traffic small the
-loader yields ``raster`` as uint8 [B, 3, H, W] and ``drivable_dist`` as float16; the datamodule's
-``on_after_batch_transfer`` turns them into float32 (raster scaled to [0, 1]) on the target device.
+Batches are `scgan_zoo.batch.Batch` objects, made once in `collate`. To keep worker-to-main-process
+traffic small the loader yields ``raster`` as uint8 [B, 3, H, W] and the distance field as float16; the
+datamodule's ``on_after_batch_transfer`` turns them into float32 (`Batch.to_float`) on the target device.
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.data.shards import decode_sample, read_manifest, sample_name
 from scgan_zoo.processes import worker_initializer
 from scgan_zoo.schema import KEYS, SEGMENT_COLUMNS, TRAINING_KEYS, SampleShapes, check_drivable_arrays
@@ -62,8 +63,8 @@ def samples_of(url: str, handler: Any) -> Iterator[dict[str, Any]]:
     return wds.tariterators.tarfile_samples(iter([{"url": url}]), handler=handler)
 
 
-def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
-    """Decoded samples -> batch dict (raster uint8 [B, 3, H, W], arrays stacked, lists for the rest).
+def collate(samples: list[dict[str, Any]]) -> Batch:
+    """Decoded samples -> `Batch` (raster uint8 [B, 3, H, W], arrays stacked, geometries from ``meta``).
 
     Samples decoded without the metric keys (`schema.TRAINING_KEYS`) give batches without the
     drivable data.
@@ -82,7 +83,7 @@ def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
         batch.update(collate_drivable(samples))
         batch["drivable"] = [s["drivable"] for s in samples]
     batch["meta"] = [s["meta"] for s in samples]
-    return batch
+    return Batch.from_dict(batch)
 
 
 def collate_drivable(samples: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
@@ -112,15 +113,6 @@ def collate_drivable(samples: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
     batch["drivable_kink_index"] = index.view(B, Hd, Wd)
     batch["drivable_kink_segments"] = out_cand
     batch["drivable_segments"] = out_segs
-    return batch
-
-
-def to_float_batch(batch: dict[str, Any]) -> dict[str, Any]:
-    """uint8 raster -> float32 in [0, 1]; float16 distance field -> float32 (idempotent)."""
-    if batch["raster"].dtype == torch.uint8:
-        batch["raster"] = batch["raster"].float().div_(255.0)
-    if "drivable_dist" in batch and batch["drivable_dist"].dtype != torch.float32:
-        batch["drivable_dist"] = batch["drivable_dist"].float()
     return batch
 
 
@@ -350,7 +342,7 @@ class ShardStream(IterableDataset):
             self._reported_samples.add(key)
             self._count(corrupt=1)
 
-    def __iter__(self) -> Iterator[dict[str, Any]]:
+    def __iter__(self) -> Iterator[Batch]:
         self._reported_shards, self._reported_samples = set(), set()  # this worker's pass
         slot, slots, wid, nw = self._slot()
         rng = random.Random(f"{self.seed}-{self.epoch}-{slot}")
@@ -586,5 +578,5 @@ class TrajectoryDataModule(L.LightningDataModule):
     def predict_dataloader(self) -> DataLoader:
         return self._loader(self.predict_split, train=False)
 
-    def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
-        return to_float_batch(batch)
+    def on_after_batch_transfer(self, batch: Batch, dataloader_idx: int) -> Batch:
+        return batch.to_float()

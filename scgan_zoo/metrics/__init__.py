@@ -11,7 +11,7 @@ The math lives in `scgan_zoo.metrics.functional`.
 from scgan_zoo.metrics.collection import BatchMetric, paper_metrics
 from scgan_zoo.metrics.displacement import DisplacementError, SampleSpread, sample_spread
 from scgan_zoo.metrics.functional import BoundaryRefinement, FieldLookup
-from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive, field_geometry_from_batch
+from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive
 
 __all__ = [
     "BatchMetric",
@@ -20,7 +20,6 @@ __all__ = [
     "FieldLookup",
     "OffRoadDistance",
     "OffRoadFalsePositive",
-    "field_geometry_from_batch",
     "SampleSpread",
     "paper_metrics",
     "sample_spread",

@@ -1,7 +1,7 @@
 """The paper's table columns as one `MetricCollection` fed with ``(preds, batch)``.
 
 Each column is a `BatchMetric`: a thin wrapper that takes the first ``num_samples`` samples of
-``preds`` [B, K, T, 2], reads the rest of the inputs from the datamodule batch (via the wrapped
+``preds`` [B, K, T, 2], reads the rest of the inputs from the `scgan_zoo.batch.Batch` (via the wrapped
 metric's ``batch_inputs``) and forwards ``update``/``forward``/``compute``/``reset`` to the
 wrapped metric, which owns the states (so DDP syncing is the wrapped metric's own)::
 
@@ -12,13 +12,13 @@ wrapped metric, which owns the states (so DDP syncing is the wrapped metric's ow
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 from torch import Tensor
 from torchmetrics import Metric, MetricCollection
 from torchmetrics.wrappers.abstract import WrapperMetric
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.metrics.displacement import DisplacementError, SampleSpread
 from scgan_zoo.metrics.functional import FieldLookup, Path
 from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive
@@ -43,12 +43,12 @@ class BatchMetric(WrapperMetric):
         self.metric = metric
         self.num_samples = num_samples
 
-    def _inputs(self, preds: Tensor, batch: Mapping[str, Any]) -> tuple[tuple[Any, ...], dict[str, Any]]:
+    def _inputs(self, preds: Tensor, batch: Batch) -> tuple[tuple[Any, ...], dict[str, Any]]:
         if not isinstance(preds, Tensor) or preds.ndim != 4:
             shape = tuple(preds.shape) if isinstance(preds, Tensor) else type(preds).__name__
             raise ValueError(f"preds must be a tensor [B, K, T, 2], got {shape}")
-        if not isinstance(batch, Mapping):
-            raise TypeError(f"batch must be a datamodule batch dict, got {type(batch).__name__}")
+        if not isinstance(batch, Batch):
+            raise TypeError(f"batch must be a scgan_zoo.batch.Batch, got {type(batch).__name__}")
         if self.num_samples is not None:
             if preds.shape[1] < self.num_samples:
                 raise ValueError(
@@ -59,12 +59,12 @@ class BatchMetric(WrapperMetric):
         args, kwargs = self.metric.batch_inputs(batch)
         return (preds, *args), kwargs
 
-    def update(self, preds: Tensor, batch: Mapping[str, Any]) -> None:
+    def update(self, preds: Tensor, batch: Batch) -> None:
         args, kwargs = self._inputs(preds, batch)
         self.metric.update(*args, **kwargs)
         self._update_count += 1
 
-    def forward(self, preds: Tensor, batch: Mapping[str, Any]) -> Any:
+    def forward(self, preds: Tensor, batch: Batch) -> Any:
         args, kwargs = self._inputs(preds, batch)
         self._forward_cache = self.metric(*args, **kwargs)  # read by Lightning's step logging
         self._update_count += 1

@@ -2,21 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 import torch
 from torch import Tensor
 from torchmetrics import Metric
 
-from scgan_zoo.metrics.functional import (
-    OverSamples,
-    Point,
-    _batch_key,
-    _check_choice,
-    _displacement_compute,
-    _displacement_update,
-)
+from scgan_zoo.batch import Batch
+from scgan_zoo.metrics.functional._common import OverSamples, Point, _check_choice
+from scgan_zoo.metrics.functional.displacement import _displacement_compute, _displacement_update
 
 
 class DisplacementError(Metric):
@@ -62,12 +56,12 @@ class DisplacementError(Metric):
     def compute(self) -> Tensor:
         return _displacement_compute(self.total, self.count)
 
-    def batch_inputs(self, batch: Mapping[str, Any]) -> tuple[tuple[Any, ...], dict[str, Any]]:
-        """The ``update`` arguments after ``preds`` taken from a datamodule batch: ``(args, kwargs)``."""
-        return (_batch_key(batch, "future"), batch.get("future_valid")), {}
+    def batch_inputs(self, batch: Batch) -> tuple[tuple[Any, ...], dict[str, Any]]:
+        """The ``update`` arguments after ``preds`` taken from a `Batch`: ``(args, kwargs)``."""
+        return batch.require("future", "future_valid", by=type(self).__name__), {}
 
-    def update_from_batch(self, preds: Tensor, batch: Mapping[str, Any]) -> None:
-        """``update(preds, batch["future"], batch["future_valid"])``."""
+    def update_from_batch(self, preds: Tensor, batch: Batch) -> None:
+        """``update(preds, batch.future, batch.future_valid)``."""
         args, kwargs = self.batch_inputs(batch)
         self.update(preds, *args, **kwargs)
 
@@ -115,5 +109,5 @@ class SampleSpread(Metric):
     def compute(self) -> Tensor:
         return _displacement_compute(self.total, self.count)
 
-    def batch_inputs(self, batch: Mapping[str, Any]) -> tuple[tuple[Any, ...], dict[str, Any]]:
+    def batch_inputs(self, batch: Batch) -> tuple[tuple[Any, ...], dict[str, Any]]:
         return (), {}

@@ -9,7 +9,7 @@ kink cells and boundary segments (``refinement``, a `BoundaryRefinement`; datamo
 carry them) that make the lookup exact where interpolation is not::
 
     metric.update(preds, target, valid, drivable_wkb=..., drivable_dist=..., field_geometry=..., refinement=...)
-    metric.update_from_batch(preds, batch)  # the same, read from a datamodule batch
+    metric.update_from_batch(preds, batch)  # the same, read from a `scgan_zoo.batch.Batch`
 
 **Actors whose region is empty are excluded** from both metrics (they add nothing to the sums
 or counts). The exact path reads emptiness from the polygon, the fast path from the field (+inf,
@@ -26,48 +26,18 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.geometry import RasterGeometry
-from scgan_zoo.metrics.functional import (
+from scgan_zoo.metrics.functional._common import Path, Point, _check_choice
+from scgan_zoo.metrics.functional.offroad import (
     BoundaryRefinement,
     FieldLookup,
-    Path,
-    Point,
-    RegionInput,
-    _batch_key,
-    _check_choice,
     _offroad_distance_compute,
     _offroad_distance_update,
     _offroad_false_positive_compute,
     _offroad_false_positive_update,
 )
-
-
-def field_geometry_from_batch(batch: Mapping[str, Any]) -> RasterGeometry | None:
-    """The distance-field geometry shared by a batch (``meta[i]["drivable_dist_geometry"]``).
-
-    None when the batch carries none (the metrics then use `default_drivable_field()`); raises if
-    the samples disagree or a geometry is malformed.
-    """
-    metas = batch.get("meta")
-    if not metas:
-        return None
-    dicts = [m.get("drivable_dist_geometry") for m in metas]
-    if all(d is None for d in dicts):
-        return None
-    if any(d is None for d in dicts):
-        raise ValueError('batch["meta"]: "drivable_dist_geometry" is missing for some samples')
-    geometries = set()
-    for i, d in enumerate(dicts):
-        try:
-            geometries.add(RasterGeometry.from_dict(d))
-        except ValueError as e:
-            raise ValueError(f'batch["meta"][{i}]["drivable_dist_geometry"]: {e}') from e
-    if len(geometries) > 1:
-        raise ValueError(
-            f'batch["meta"]: samples have different "drivable_dist_geometry" values {sorted(map(str, geometries))}; '
-            "a batch must share one distance-field geometry"
-        )
-    return geometries.pop()
+from scgan_zoo.metrics.functional.regions import RegionInput
 
 
 class _OffRoadMetric(Metric):
@@ -87,17 +57,21 @@ class _OffRoadMetric(Metric):
         self.path = path
         self.lookup = lookup
 
-    def batch_inputs(self, batch: Mapping[str, Any]) -> tuple[tuple[Any, ...], dict[str, Any]]:
-        """The ``update`` arguments after ``preds`` taken from a datamodule batch: ``(args, kwargs)``."""
-        kwargs: dict[str, Any] = {"drivable_wkb": _batch_key(batch, "drivable")}
+    def batch_inputs(self, batch: Batch) -> tuple[tuple[Any, ...], dict[str, Any]]:
+        """The ``update`` arguments after ``preds`` taken from a `Batch`: ``(args, kwargs)``."""
+        by = type(self).__name__
+        future, valid, regions = batch.require("future", "future_valid", "drivable", by=by)
+        kwargs: dict[str, Any] = {"drivable_wkb": regions.wkb}
         if self.path == "fast":
-            kwargs["drivable_dist"] = _batch_key(batch, "drivable_dist")
-            kwargs["field_geometry"] = field_geometry_from_batch(batch)
-            kwargs["refinement"] = BoundaryRefinement.from_batch(batch)
-        return (_batch_key(batch, "future"), batch.get("future_valid")), kwargs
+            if regions.dist is None:
+                raise ValueError(f"{by}(path='fast') reads Batch.drivable.dist, which this batch does not have")
+            kwargs["drivable_dist"] = regions.dist
+            kwargs["field_geometry"] = regions.geometry
+            kwargs["refinement"] = BoundaryRefinement.from_regions(regions)
+        return (future, valid), kwargs
 
-    def update_from_batch(self, preds: Tensor, batch: Mapping[str, Any]) -> None:
-        """``update(preds, future, future_valid, drivable_wkb=drivable, drivable_dist=..., ...)`` from the batch."""
+    def update_from_batch(self, preds: Tensor, batch: Batch) -> None:
+        """``update(preds, future, future_valid, drivable_wkb=..., drivable_dist=..., ...)`` from the batch."""
         args, kwargs = self.batch_inputs(batch)
         self.update(preds, *args, **kwargs)
 

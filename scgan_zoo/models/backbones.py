@@ -44,7 +44,7 @@ def history_features(history: torch.Tensor, history_valid: torch.Tensor) -> torc
     """
     if history.dim() != 3 or history_valid.shape != history.shape[:2]:
         raise ValueError(
-            f"batch['history'] must be [B, S, D] and batch['history_valid'] [B, S], got "
+            f"history must be [B, S, D] and history_valid [B, S], got "
             f"{tuple(history.shape)} and {tuple(history_valid.shape)}"
         )
     valid = history_valid.to(history.dtype)
@@ -113,6 +113,10 @@ def make_double_differentiable(module: nn.Module) -> nn.Module:
 class TimmEncoder(nn.Module):
     """A timm backbone's last feature map, global-average pooled: ``[B, C, H, W] -> [B, out_features]``.
 
+    The encoders' interface (`DCGANEncoder` has it too): ``forward_features(x)`` is the last feature map
+    ``[B, out_features, h, w]``, ``forward(x)`` its global average ``[B, out_features]``, and
+    ``feature_map_size((H, W))`` is ``(h, w)``.
+
     Args:
         name: timm model name, e.g. ``mobilenetv2_100`` (paper), ``mobilenetv2_050``,
             ``mobilenetv3_small_050`` (tiny, for tests); the width multiplier is part of the name.
@@ -149,9 +153,25 @@ class TimmEncoder(nn.Module):
         self.in_chans = in_chans
         self.out_features: int = self.body.feature_info.channels()[-1]
 
+    def forward_features(self, x: torch.Tensor) -> torch.Tensor:
+        """``x [B, in_chans, H, W]`` -> the last feature map ``[B, out_features, h, w]``."""
+        return self.body(x)[-1]
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x [B, in_chans, H, W]`` -> ``[B, out_features]``."""
-        return self.body(x)[-1].mean(dim=(2, 3))
+        return self.forward_features(x).mean(dim=(2, 3))
+
+    def feature_map_size(self, size: tuple[int, int]) -> tuple[int, int]:
+        """``(h, w)`` of the last feature map for an input of ``size`` = ``(H, W)`` (one dry run, in eval
+        mode so that BatchNorm statistics are left alone)."""
+        training = self.training
+        self.eval()
+        try:
+            with torch.no_grad():
+                out = self.forward_features(torch.zeros(1, self.in_chans, *size))
+        finally:
+            self.train(training)
+        return int(out.shape[-2]), int(out.shape[-1])
 
 
 def _norm2d(kind: Norm2d, channels: int) -> nn.Module:
@@ -172,8 +192,8 @@ class DCGANEncoder(nn.Module):
     continues another one). ``norm`` is per sample (never BatchNorm):
     ``"layer"`` = ``GroupNorm(1, C)``, ``"instance"`` = ``InstanceNorm2d(affine=True)``, or ``"none"``.
 
-    ``forward`` returns the last feature map ``[B, out_channels, H / 2**n, W / 2**n]``;
-    `pooled` averages it to ``[B, out_channels]``.
+    ``forward_features`` returns the last feature map ``[B, out_features, H / 2**n, W / 2**n]``,
+    ``forward`` its global average ``[B, out_features]`` (the interface of `TimmEncoder`).
     """
 
     def __init__(
@@ -194,12 +214,15 @@ class DCGANEncoder(nn.Module):
             ]
             ch_in = ch_out
         self.blocks = nn.Sequential(*layers)
-        self.out_channels = ch_in
+        self.out_features = ch_in
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward_features(self, x: torch.Tensor) -> torch.Tensor:
         return self.blocks(x)
 
-    def output_size(self, size: tuple[int, int]) -> tuple[int, int]:
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.blocks(x).mean(dim=(2, 3))
+
+    def feature_map_size(self, size: tuple[int, int]) -> tuple[int, int]:
         """``(h, w)`` of the last feature map for an input of ``size`` = ``(H, W)``."""
         h, w = size
         for m in self.blocks:
@@ -207,9 +230,6 @@ class DCGANEncoder(nn.Module):
                 h = conv_output_size(h, m.kernel_size[0], m.stride[0], m.padding[0])
                 w = conv_output_size(w, m.kernel_size[1], m.stride[1], m.padding[1])
         return h, w
-
-    def pooled(self, x: torch.Tensor) -> torch.Tensor:
-        return self.blocks(x).mean(dim=(2, 3))
 
 
 class FullMapHead(nn.Module):

@@ -13,6 +13,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.models.registry import register_model
 from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE
 
@@ -64,15 +65,15 @@ class ConstantVelocityGenerator(nn.Module):
         self.future_steps = future_steps
         self.register_buffer("times", future_times(future_steps, future_dt), persistent=False)
 
-    def forward(self, batch: Any, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
+    def forward(self, batch: Batch, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
         if noise is not None:
             num_samples = noise.shape[1]
         if num_samples < 1:
             raise ValueError(f"ConstantVelocityGenerator: num_samples must be >= 1, got {num_samples}")
-        traj = extrapolate(batch["history"], batch["history_valid"], self.times)
+        traj = extrapolate(*batch.require("history", "history_valid", by=type(self).__name__), self.times)
         return traj[:, None].expand(-1, num_samples, -1, -1)
 
-    def sample(self, batch: Any, num_samples: int = 1) -> Tensor:
+    def sample(self, batch: Batch, num_samples: int = 1) -> Tensor:
         return self(batch, num_samples=num_samples)
 
 
@@ -91,7 +92,7 @@ class ConstantVelocity(nn.Module):
     def future_steps(self) -> int:
         return self.generator.future_steps
 
-    def forward(self, batch: Any, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
+    def forward(self, batch: Batch, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
         return self.generator(batch, num_samples=num_samples, noise=noise)
 
 

@@ -20,6 +20,7 @@ from typing import Any, Literal
 import torch
 from torch import nn
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.models.backbones import (
     POSITION_SCALE,
@@ -39,27 +40,19 @@ from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 Head = Literal["full", "pool"]
 
 
-def _map_size(net: nn.Module, in_chans: int, hw: tuple[int, int]) -> tuple[int, int]:
-    """``(h, w)`` of the feature map ``net`` makes of a ``[1, in_chans, *hw]`` input (one dry run)."""
-    with torch.no_grad():
-        out = net(torch.zeros(1, in_chans, *hw))
-    out = out[-1] if isinstance(out, (list, tuple)) else out
-    return int(out.shape[-2]), int(out.shape[-1])
-
-
-def _check_traj(name: str, traj: torch.Tensor, batch: dict[str, Any], future_steps: int) -> None:
-    B = batch["history"].shape[0]
+def _check_traj(name: str, traj: torch.Tensor, batch: Batch, future_steps: int) -> None:
+    B = len(batch)
     if traj.dim() != 3 or traj.shape != (B, future_steps, 2):
         raise ValueError(f"{name}: traj must be [B={B}, T={future_steps}, 2], got {tuple(traj.shape)}")
 
 
-def _check_raster(name: str, raster: torch.Tensor, B: int, channels: int, hw: tuple[int, int] | None) -> None:
-    ok = raster.dim() == 4 and raster.shape[0] == B and raster.shape[1] == channels
-    if ok and hw is not None:
-        ok = tuple(raster.shape[2:]) == hw
-    if not ok:
-        want = f"[{B}, {channels}, {hw[0]}, {hw[1]}]" if hw else f"[{B}, {channels}, H, W]"
-        raise ValueError(f"{name}: batch['raster'] must be {want}, got {tuple(raster.shape)}")
+def _scene_raster(name: str, batch: Batch, channels: int, hw: tuple[int, int] | None) -> torch.Tensor:
+    """``batch.raster``, checked against the channels and (unless None) the size the critic was built for."""
+    raster = batch.require("raster", by=name)
+    if raster.shape[1] != channels or (hw is not None and tuple(raster.shape[2:]) != hw):
+        want = f"[B, {channels}, {hw[0]}, {hw[1]}]" if hw else f"[B, {channels}, H, W]"
+        raise ValueError(f"{name}: Batch.raster must be {want}, got {tuple(raster.shape)}")
+    return raster
 
 
 class SceneCompliantCritic(nn.Module):
@@ -147,16 +140,15 @@ class SceneCompliantCritic(nn.Module):
             self.stem = DCGANEncoder(in_chans, base_channels, num_blocks=1)
             self.stem_norm = nn.GroupNorm(1, base_channels)
             self.body = DCGANEncoder(base_channels + state_channels, base_channels * 2, num_blocks - 1, norm, norm_first=True)
-            out = self.body.out_channels
-            map_size = self.body.output_size(self.stem.output_size(hw))
+            hw = self.stem.feature_map_size(hw)
         else:
             self.stem = None
             self.stem_norm = None
             self.body = TimmEncoder(
                 backbone, in_chans + state_channels, norm="layer", timm_kwargs=backbone_kwargs, double_backward=True
             )
-            out = self.body.out_features
-            map_size = _map_size(self.body.body, in_chans + state_channels, hw)
+        out = self.body.out_features
+        map_size = self.body.feature_map_size(hw)
         self.head_type = head
         self.head = FullMapHead(out, map_size, 1) if head == "full" else nn.Linear(out, 1)
 
@@ -166,27 +158,28 @@ class SceneCompliantCritic(nn.Module):
         parts = [m for m in (self.stem, self.body) if m is not None]
         return receptive_field(*parts, self.head)
 
-    def input_stack(self, batch: dict[str, Any], traj: torch.Tensor) -> torch.Tensor:
+    def input_stack(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
         """The image the CNN sees before the states are fused: ``[B, in_chans, H, W]``."""
         occ = self.rasterizer(traj) * self.occupancy_scale  # [B, T, H, W]
         if self.occupancy == "max":
             occ = occ.amax(dim=1, keepdim=True)
         if not self.use_scene:
             return occ
-        raster = batch["raster"]
-        _check_raster(type(self).__name__, raster, traj.shape[0], self.raster_channels,
-                      (self.geometry.height, self.geometry.width))
+        raster = _scene_raster(type(self).__name__, batch, self.raster_channels, (self.geometry.height, self.geometry.width))
         return torch.cat((raster.to(occ.dtype), occ), dim=1)
 
-    def forward(self, batch: dict[str, Any], traj: torch.Tensor) -> torch.Tensor:
-        """Scores ``[B]`` of trajectories ``traj [B, T, 2]`` (actor frame, metres) given ``batch``."""
+    def forward(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
+        """Scores ``[B]`` of trajectories ``traj [B, T, 2]`` (actor frame, metres) given ``batch``.
+
+        Reads ``batch.history``, ``batch.history_valid`` and (``use_scene``) ``batch.raster``."""
         _check_traj(type(self).__name__, traj, batch, self.future_steps)
         x = self.input_stack(batch, traj)
-        states = self.state_embed(history_features(batch["history"], batch["history_valid"]).to(x.dtype))
+        history = batch.require("history", "history_valid", by=type(self).__name__)
+        states = self.state_embed(history_features(*history).to(x.dtype))
         if self.stem is not None:
-            x = self.stem_norm(self.stem(x))
+            x = self.stem_norm(self.stem.forward_features(x))
         x = torch.cat((x, states[:, :, None, None].expand(-1, -1, *x.shape[2:])), dim=1)
-        feats = self.body(x) if self.stem is not None else self.body.body(x)[-1]
+        feats = self.body.forward_features(x)
         if self.head_type == "pool":
             feats = feats.mean(dim=(2, 3))
         return self.head(feats).reshape(-1)
@@ -261,14 +254,12 @@ class TrajectoryCritic(nn.Module):
             hw = (self.geometry.height, self.geometry.width)
             if scene_encoder == "dcgan":
                 self.scene_net = DCGANEncoder(raster_channels, scene_base_channels, scene_num_blocks, norm)
-                scene_dim = self.scene_net.out_channels
-                map_size = self.scene_net.output_size(hw)
             else:
                 self.scene_net = TimmEncoder(
                     scene_encoder, raster_channels, norm="layer", timm_kwargs=scene_backbone_kwargs, double_backward=True
                 )
-                scene_dim = self.scene_net.out_features
-                map_size = _map_size(self.scene_net.body, raster_channels, hw)
+            scene_dim = self.scene_net.out_features
+            map_size = self.scene_net.feature_map_size(hw)
             if scene_head == "full":
                 self.scene_head = nn.Sequential(FullMapHead(scene_dim, map_size, scene_dim), nn.LeakyReLU(0.2))
             embed += scene_dim
@@ -283,32 +274,32 @@ class TrajectoryCritic(nn.Module):
     def scene_features(self, raster: torch.Tensor) -> torch.Tensor:
         """``raster [B, C, H, W]`` -> the scene vector ``[B, scene_dim]``."""
         if self.scene_head is None:
-            feats = self.scene_net(raster)
-            return feats.mean(dim=(2, 3)) if feats.dim() == 4 else feats
-        feats = self.scene_net(raster) if isinstance(self.scene_net, DCGANEncoder) else self.scene_net.body(raster)[-1]
-        return self.scene_head(feats)
+            return self.scene_net(raster)
+        return self.scene_head(self.scene_net.forward_features(raster))
 
-    def _sequence(self, batch: dict[str, Any], traj: torch.Tensor) -> torch.Tensor:
+    def _sequence(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
         """Past + future as one sequence ``[B, S + T, state_dim + 2]`` for the LSTM."""
-        hist, hvalid = scale_states(batch["history"].to(traj.dtype)), batch["history_valid"].to(traj.dtype)
+        history, valid = batch.require("history", "history_valid", by=type(self).__name__)
+        hist, hvalid = scale_states(history.to(traj.dtype)), valid.to(traj.dtype)
         B, T = traj.shape[:2]
         past = torch.cat((hist * hvalid[..., None], hvalid[..., None], torch.zeros_like(hvalid)[..., None]), dim=-1)
         fut_state = torch.cat((traj / POSITION_SCALE, traj.new_zeros(B, T, self.state_dim - 2)), dim=-1)
         future = torch.cat((fut_state, traj.new_ones(B, T, 2)), dim=-1)
         return torch.cat((past, future), dim=1)
 
-    def forward(self, batch: dict[str, Any], traj: torch.Tensor) -> torch.Tensor:
-        """Scores ``[B]`` of trajectories ``traj [B, T, 2]`` (actor frame, metres) given ``batch``."""
+    def forward(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
+        """Scores ``[B]`` of trajectories ``traj [B, T, 2]`` (actor frame, metres) given ``batch``.
+
+        Reads ``batch.history``, ``batch.history_valid`` and, with a scene CNN, ``batch.raster``."""
         _check_traj(type(self).__name__, traj, batch, self.future_steps)
         if self.trajectory_encoder == "mlp":
-            hist = history_features(batch["history"], batch["history_valid"]).to(traj.dtype)
+            hist = history_features(*batch.require("history", "history_valid", by=type(self).__name__)).to(traj.dtype)
             feats = self.encoder(torch.cat((hist, traj.flatten(1) / POSITION_SCALE), dim=1))
         else:
             _, (feats, _) = self.encoder(self._sequence(batch, traj))
         if self.scene_net is not None:
-            raster = batch["raster"]
             hw = (self.geometry.height, self.geometry.width) if self.scene_head is not None else None  # pooling: any size
-            _check_raster(type(self).__name__, raster, traj.shape[0], self.raster_channels, hw)
+            raster = _scene_raster(type(self).__name__, batch, self.raster_channels, hw)
             scene = self.scene_features(raster.to(traj.dtype))
             feats = torch.cat((feats, scene), dim=1)
         return self.head(feats).squeeze(1)

@@ -25,6 +25,7 @@ from typing import Any, Literal
 import torch
 from torch import nn
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.models.backbones import TimmEncoder, history_feature_dim, history_features
 from scgan_zoo.models.constant_velocity import FUTURE_DT, extrapolate, future_times
 from scgan_zoo.models.layers import NoiseDecoder, NoiseInjection, mlp
@@ -94,14 +95,13 @@ class TrajectoryGenerator(nn.Module):
         self.decoder = NoiseDecoder(embed_dim, noise_dim, decoder_hidden, future_steps * 2, noise_injection)
         self.register_buffer("times", future_times(future_steps, future_dt), persistent=False)
 
-    def encode(self, batch: dict[str, Any]) -> torch.Tensor:
+    def encode(self, batch: Batch) -> torch.Tensor:
         """The noise-free conditioning embedding ``[B, embed_dim]`` (scene features, past-state embedding)."""
-        hist = self.history_encoder(history_features(batch["history"], batch["history_valid"]))
+        history, valid = batch.require("history", "history_valid", by=type(self).__name__)
+        hist = self.history_encoder(history_features(history, valid))
         if self.scene_encoder is None:
             return hist
-        raster = batch["raster"]
-        if raster.dim() != 4 or raster.shape[0] != hist.shape[0]:
-            raise ValueError(f"batch['raster'] must be [B, C, H, W] with B={hist.shape[0]}, got {tuple(raster.shape)}")
+        raster = batch.require("raster", by=f"{type(self).__name__} (with a scene encoder)")
         return torch.cat((self.scene_encoder(raster), hist), dim=1)
 
     def decode(self, embedding: torch.Tensor, noise: torch.Tensor, prior: torch.Tensor | None = None) -> torch.Tensor:
@@ -115,16 +115,16 @@ class TrajectoryGenerator(nn.Module):
             raise ValueError("TrajectoryGenerator.decode: output='cv_residual' needs the constant-velocity prior")
         return prior[:, None] + self.times.to(out.dtype)[None, None, :, None] * out
 
-    def prior(self, batch: dict[str, Any]) -> torch.Tensor | None:
+    def prior(self, batch: Batch) -> torch.Tensor | None:
         """The constant-velocity extrapolation ``[B, T, 2]`` the residual is added to (None for ``absolute``)."""
         if self.output == "absolute":
             return None
-        return extrapolate(batch["history"], batch["history_valid"], self.times)
+        return extrapolate(*batch.require("history", "history_valid", by=type(self).__name__), self.times)
 
-    def forward(self, batch: dict[str, Any], num_samples: int = 1, noise: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, batch: Batch, num_samples: int = 1, noise: torch.Tensor | None = None) -> torch.Tensor:
         """``K`` trajectories per actor ``[B, K, T, 2]`` (actor frame, metres).
 
-        The scene is encoded once per actor and the embedding repeated for the K samples, each with
+        Reads ``batch.history``, ``batch.history_valid`` and, with a scene encoder, ``batch.raster``. The scene is encoded once per actor and the embedding repeated for the K samples, each with
         fresh noise. If ``noise [B, K, noise_dim]`` is given, K is ``noise.shape[1]``
         (``num_samples`` must then be 1 or K).
         """
@@ -145,6 +145,6 @@ class TrajectoryGenerator(nn.Module):
         prior = self.prior(batch)
         return self.decode(emb, noise, None if prior is None else prior.to(emb.dtype))
 
-    def sample(self, batch: dict[str, Any], num_samples: int = 1) -> torch.Tensor:
+    def sample(self, batch: Batch, num_samples: int = 1) -> torch.Tensor:
         """Same as `forward` with fresh noise: ``[B, num_samples, T, 2]``."""
         return self(batch, num_samples=num_samples)

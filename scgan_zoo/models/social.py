@@ -101,6 +101,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.checks import check_positive
 from scgan_zoo.models.gan import GANModel
 from scgan_zoo.models.layers import mlp, plain_lstm_cell
@@ -113,51 +114,25 @@ _LOG_2PI = 1.8378770664093453
 
 
 # ---------------------------------------------------------------------- batch access
-def _field(batch: dict[str, Any], key: str) -> Tensor:
-    try:
-        value = batch[key]
-    except KeyError:
-        raise KeyError(f"batch has no {key!r} entry (keys: {sorted(batch)})") from None
-    if not isinstance(value, Tensor):
-        raise TypeError(f"batch[{key!r}] must be a tensor, got {type(value).__name__}")
-    return value
-
-
-def agent_tracks(batch: dict[str, Any]) -> tuple[Tensor, Tensor]:
+def agent_tracks(batch: Batch) -> tuple[Tensor, Tensor]:
     """Target + neighbour history positions ``[B, 1+N, S, 2]`` and flags ``[B, 1+N, S]``.
 
     Agent 0 is the target (``history``/``history_valid``), agents 1..N the ``neighbors`` rows.
     Invalid entries are zeroed so padding content never reaches the models.
     """
-    hist = _field(batch, "history")
-    hist_valid = _field(batch, "history_valid")
-    nbrs = _field(batch, "neighbors")
-    nbrs_valid = _field(batch, "neighbors_valid")
-    if hist.dim() != 3 or hist.shape[-1] < 2:
-        raise ValueError(f"batch['history'] must be [B, S, state>=2], got {tuple(hist.shape)}")
-    B, S = hist.shape[:2]
-    if tuple(hist_valid.shape) != (B, S):
-        raise ValueError(f"batch['history_valid'] must be [{B}, {S}], got {tuple(hist_valid.shape)}")
-    if nbrs.dim() != 4 or nbrs.shape[0] != B or nbrs.shape[2] != S or nbrs.shape[-1] < 2:
-        raise ValueError(f"batch['neighbors'] must be [{B}, N, {S}, state>=2], got {tuple(nbrs.shape)}")
-    if tuple(nbrs_valid.shape) != tuple(nbrs.shape[:3]):
-        raise ValueError(
-            f"batch['neighbors_valid'] must be {tuple(nbrs.shape[:3])}, got {tuple(nbrs_valid.shape)}"
-        )
+    hist, hist_valid, nbrs, nbrs_valid = batch.require(
+        "history", "history_valid", "neighbors", "neighbors_valid", by="the Social models"
+    )
     pos = torch.cat((hist[:, None, :, :2], nbrs[..., :2]), dim=1)
-    valid = torch.cat((hist_valid[:, None], nbrs_valid), dim=1).bool()
+    valid = torch.cat((hist_valid[:, None], nbrs_valid), dim=1)
     return torch.where(valid[..., None], pos, torch.zeros_like(pos)), valid
 
 
-def _future(batch: dict[str, Any], steps: int) -> tuple[Tensor, Tensor]:
-    fut = _field(batch, "future")
-    fut_valid = _field(batch, "future_valid")
-    B = fut.shape[0]
-    if tuple(fut.shape[1:]) != (steps, 2):
-        raise ValueError(f"batch['future'] must be [B, {steps}, 2], got {tuple(fut.shape)}")
-    if tuple(fut_valid.shape) != (B, steps):
-        raise ValueError(f"batch['future_valid'] must be [{B}, {steps}], got {tuple(fut_valid.shape)}")
-    return fut, fut_valid.bool()
+def _future(batch: Batch, steps: int) -> tuple[Tensor, Tensor]:
+    fut, fut_valid = batch.require("future", "future_valid", by="the Social models' training loss")
+    if fut.shape[1] != steps:
+        raise ValueError(f"Batch.future must have the model's {steps} points, got {tuple(fut.shape)}")
+    return fut, fut_valid
 
 
 def history_times(steps: int, dt: float = TRACK_DT) -> Tensor:
@@ -307,7 +282,7 @@ class SocialLSTM(nn.Module):
         rho = torch.tanh(out[..., 4]) * (1.0 - 1e-4)  # keep 1 - rho^2 away from 0
         return out[..., :2], torch.exp(out[..., 2:4]), rho
 
-    def _encode(self, batch: dict[str, Any]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    def _encode(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Run the history: ``(h, c)`` ``[B, A, H]``, positions at t_c ``[B, A, 2]``, active ``[B, A]``."""
         pos, valid = agent_tracks(batch)
         B, A, S, _ = pos.shape
@@ -320,7 +295,7 @@ class SocialLSTM(nn.Module):
         active[:, 0] = True  # the target's t_c position is the frame origin by construction
         return h, c, pos[:, :, -1], active
 
-    def _rollout(self, batch: dict[str, Any], num_samples: int, mode: str) -> tuple[Tensor, Tensor]:
+    def _rollout(self, batch: Batch, num_samples: int, mode: str) -> tuple[Tensor, Tensor]:
         """Decode ``future_steps`` points for every active agent.
 
         ``mode``: ``"sample"`` (draw every agent's displacement), ``"mean"`` (every agent takes its
@@ -355,16 +330,17 @@ class SocialLSTM(nn.Module):
         nll = torch.stack(nlls, dim=1) if nlls else traj.new_zeros(0)
         return traj, nll
 
-    def forward(self, batch: dict[str, Any], num_samples: int = 1, mean: bool = False) -> Tensor:
+    def forward(self, batch: Batch, num_samples: int = 1, mean: bool = False) -> Tensor:
         """``num_samples`` sampled futures ``[B, K, T, 2]`` (actor frame, m); ``mean=True`` (K = 1)
-        rolls every agent out with its predicted means instead."""
+        rolls every agent out with its predicted means instead. Reads ``batch.history``,
+        ``batch.neighbors`` and their flags."""
         if num_samples < 1:
             raise ValueError(f"SocialLSTM: num_samples must be >= 1, got {num_samples}")
         if mean and num_samples != 1:
             raise ValueError(f"SocialLSTM: mean=True gives one trajectory; got num_samples={num_samples}")
         return self._rollout(batch, num_samples, "mean" if mean else "sample")[0]
 
-    def nll(self, batch: dict[str, Any]) -> Tensor:
+    def nll(self, batch: Batch) -> Tensor:
         """Mean bivariate Gaussian NLL of the target's ground-truth 0.5 s displacements over the
         valid future steps (teacher forcing; each displacement is from the previous — true or, where
         invalid, predicted-mean — position)."""
@@ -453,7 +429,7 @@ class SocialGANGenerator(nn.Module):
                                    final_activation=True)
         self.apply(_kaiming_linear)
 
-    def encode(self, batch: dict[str, Any]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    def encode(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Noise-free part: decoder context ``[B, A, Hd - noise_dim]``, last velocity ``[B, A, 2]``,
         positions at t_c ``[B, A, 2]``, active ``[B, A]``."""
         pos, valid = agent_tracks(batch)
@@ -472,9 +448,10 @@ class SocialGANGenerator(nn.Module):
         pooled = self.pool_net(h, end_pos, active)
         return self.context_mlp(torch.cat((h, pooled), dim=-1)), last_vel, end_pos, active
 
-    def forward(self, batch: dict[str, Any], num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
+    def forward(self, batch: Batch, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
         """``[B, K, T, 2]`` target futures (actor frame, m). ``noise [B, K, noise_dim]`` sets K; when
-        None, ``num_samples`` fresh Gaussian draws are made (one per sample, shared by its agents)."""
+        None, ``num_samples`` fresh Gaussian draws are made (one per sample, shared by its agents).
+        Reads ``batch.history``, ``batch.neighbors`` and their flags."""
         context, last_vel, pos, active = self.encode(batch)
         B = context.shape[0]
         if noise is None:
@@ -512,7 +489,7 @@ class SocialGANGenerator(nn.Module):
             x = self.decoder_embedding(disp / self.future_dt)
         return torch.stack(targets, dim=1).view(B, K, self.future_steps, 2)
 
-    def sample(self, batch: dict[str, Any], num_samples: int = 1) -> Tensor:
+    def sample(self, batch: Batch, num_samples: int = 1) -> Tensor:
         return self(batch, num_samples=num_samples)
 
 
@@ -520,7 +497,7 @@ class SocialGANCritic(nn.Module):
     """Social-GAN's (local) critic: ``(batch, traj [B, T, 2]) -> scores [B]``.
 
     The target's history (``history``/``history_valid``) and ``traj`` (masked by
-    ``batch['future_valid']`` when present) form one sequence of velocities (`masked_velocities`),
+    ``batch.future_valid`` when present) form one sequence of velocities (`masked_velocities`),
     embedded and run through an LSTM (`plain_lstm_cell`, twice differentiable); an MLP
     ``[hidden_dim, mlp_dim, 1]`` scores the last hidden state.
     """
@@ -545,21 +522,20 @@ class SocialGANCritic(nn.Module):
         self.classifier = mlp(hidden_dim, [mlp_dim], 1, activation="relu")
         self.apply(_kaiming_linear)
 
-    def forward(self, batch: dict[str, Any], traj: Tensor) -> Tensor:
-        hist = _field(batch, "history")
-        hist_valid = _field(batch, "history_valid").bool()
+    def forward(self, batch: Batch, traj: Tensor) -> Tensor:
+        hist, hist_valid = batch.require("history", "history_valid", by=type(self).__name__)
         B, S = hist.shape[:2]
         if traj.dim() != 3 or traj.shape[0] != B or traj.shape[2] != 2:
             raise ValueError(f"SocialGANCritic: traj must be [B={B}, T, 2], got {tuple(traj.shape)}")
         T = traj.shape[1]
-        fut_valid = batch.get("future_valid")
+        fut_valid = batch.future_valid
         if fut_valid is None:
             fut_valid = torch.ones(B, T, dtype=torch.bool, device=traj.device)
         elif tuple(fut_valid.shape) != (B, T):
-            raise ValueError(f"batch['future_valid'] must be [{B}, {T}] to match traj, got {tuple(fut_valid.shape)}")
+            raise ValueError(f"Batch.future_valid must be [{B}, {T}] to match traj, got {tuple(fut_valid.shape)}")
         hist_pos = torch.where(hist_valid[..., None], hist[..., :2], torch.zeros_like(hist[..., :2]))
         pos = torch.cat((hist_pos.to(traj), traj), dim=1)
-        valid = torch.cat((hist_valid, fut_valid.bool()), dim=1)
+        valid = torch.cat((hist_valid, fut_valid), dim=1)
         times = torch.cat((history_times(S, self.history_dt), torch.arange(1, T + 1) * self.future_dt))
         vel, defined = masked_velocities(pos, valid, times)
         emb = self.spatial_embedding(vel)

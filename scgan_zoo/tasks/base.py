@@ -15,8 +15,8 @@ from lightning.pytorch import LightningModule
 from torch import Tensor, nn
 from torchmetrics import MetricCollection
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.checks import check_counts
-from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.metrics import paper_metrics
 from scgan_zoo.models import create_model
 from scgan_zoo.tasks.lightning_compat import instantiated_by_cli
@@ -33,22 +33,22 @@ class ForecastTask(LightningModule):
         self.val_metrics = metrics.clone(prefix="val/")
         self.test_metrics = metrics.clone(prefix="test/")
 
-    def forward(self, batch: dict[str, Any], num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
+    def forward(self, batch: Batch, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
         """Sample ``[B, K, T, 2]`` trajectories (actor frame, metres); refuses rasters of another geometry."""
         self._check_geometry(batch)
         return self.model.generator(batch, num_samples=num_samples, noise=noise)
 
-    def sample(self, batch: dict[str, Any], num_samples: int) -> Tensor:
+    def sample(self, batch: Batch, num_samples: int) -> Tensor:
         """``num_samples`` trajectories per actor ``[B, K, T, 2]`` for evaluation and prediction (hook)."""
         return self.model.generator(batch, num_samples=num_samples)
 
-    def log_evaluation_extras(self, batch: dict[str, Any], stage: str) -> None:
+    def log_evaluation_extras(self, batch: Batch, stage: str) -> None:
         """Log what a model adds to the metrics in validation/test (hook; e.g. a likelihood)."""
 
-    def validation_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
+    def validation_step(self, batch: Batch, batch_idx: int, dataloader_idx: int = 0) -> None:
         self._evaluate(batch, batch_idx, self.val_metrics, "val")
 
-    def test_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
+    def test_step(self, batch: Batch, batch_idx: int, dataloader_idx: int = 0) -> None:
         self._evaluate(batch, batch_idx, self.test_metrics, "test")
 
     def on_validation_epoch_end(self) -> None:
@@ -68,36 +68,29 @@ class ForecastTask(LightningModule):
         # Already global (the metrics synchronize in compute); the sync keeps Lightning's DDP check quiet.
         self.log(f"{prefix}min20_over_mean3", ratio, on_step=False, on_epoch=True, sync_dist=True)
 
-    def _check_geometry(self, batch: dict[str, Any]) -> None:
-        """Fail clearly if the data's raster geometry is not the model's: the raster's size on every batch,
-        the geometry stored in ``meta`` (resolution and origin too) on the first one."""
+    def _check_geometry(self, batch: Batch) -> None:
+        """Fail clearly if the data's raster (its size, and its geometry when the batch carries one) is not
+        the model's."""
         model_geometry = getattr(self.model, "geometry", None)
-        raster = batch.get("raster") if hasattr(batch, "get") else None
-        if model_geometry is not None and torch.is_tensor(raster) and raster.dim() == 4:
-            if tuple(raster.shape[-2:]) != (model_geometry.height, model_geometry.width):
-                raise ValueError(
-                    f"{type(self).__name__}: the batch's raster is {tuple(raster.shape[-2:])} pixels but the model's "
-                    f"geometry is {model_geometry}; use data written with that geometry"
-                )
-        if getattr(self, "_geometry_checked", False):
+        if model_geometry is None:
             return
-        meta = batch.get("meta") or [{}]
-        data_geometry = meta[0].get("raster_geometry") if isinstance(meta[0], dict) else None
-        if model_geometry is not None and data_geometry is not None:
-            data_geometry = RasterGeometry.from_dict(data_geometry)
-            if data_geometry != model_geometry:
-                raise ValueError(
-                    f"{type(self).__name__}: the data's raster geometry {data_geometry} differs from the model's "
-                    f"{model_geometry}; set the model's height/width/resolution/origin to the dataset's "
-                    "(see its manifest.json) or rewrite the dataset"
-                )
-        self._geometry_checked = True
+        if batch.raster is not None and tuple(batch.raster.shape[-2:]) != (model_geometry.height, model_geometry.width):
+            raise ValueError(
+                f"{type(self).__name__}: the batch's raster is {tuple(batch.raster.shape[-2:])} pixels but the model's "
+                f"geometry is {model_geometry}; use data written with that geometry"
+            )
+        if batch.raster_geometry is not None and batch.raster_geometry != model_geometry:
+            raise ValueError(
+                f"{type(self).__name__}: the data's raster geometry {batch.raster_geometry} differs from the model's "
+                f"{model_geometry}; set the model's height/width/resolution/origin to the dataset's "
+                "(see its manifest.json) or rewrite the dataset"
+            )
 
     def _eval_seed(self, batch_idx: int) -> int:
         """Fixed evaluation seed per (rank, batch): the same weights give the same samples and metrics."""
         return step_seed(0, self.global_rank, batch_idx)
 
-    def _evaluate(self, batch: dict[str, Any], batch_idx: int, metrics: MetricCollection, stage: str) -> None:
+    def _evaluate(self, batch: Batch, batch_idx: int, metrics: MetricCollection, stage: str) -> None:
         self._check_geometry(batch)
         self.log_evaluation_extras(batch, stage)
         with seeded_rng(self.device, self._eval_seed(batch_idx)):
@@ -115,7 +108,7 @@ class ForecastTask(LightningModule):
             steps = getattr(self, "generator_steps", self.global_step)
             print(f"Validation metrics after {steps} generator steps:\n" + "\n".join(lines))
 
-    def predict_step(self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0) -> dict[str, Any]:
+    def predict_step(self, batch: Batch, batch_idx: int, dataloader_idx: int = 0) -> dict[str, Any]:
         """``predict_samples`` trajectories per actor with their ids (see `PredictionWriter`).
 
         Returns a dict: ``samples`` float32 ``[B, K, T, 2]`` (CPU, actor frame), ``scene_id`` and
@@ -164,7 +157,7 @@ class ForecastEvaluation(ForecastTask):
             f"ForecastEvaluation: {type(self.model).__name__} is not trained; run `validate`, `test` or `predict`"
         )
 
-    def training_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+    def training_step(self, batch: Batch, batch_idx: int) -> None:
         self.on_fit_start()
 
     def configure_optimizers(self) -> list[torch.optim.Optimizer]:

@@ -49,6 +49,7 @@ from lightning.pytorch.cli import OptimizerCallable
 from torch import Tensor, nn
 from torch.optim import Optimizer
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.checks import check_counts
 from scgan_zoo.models import create_model
 from scgan_zoo.tasks import losses
@@ -179,7 +180,7 @@ class TrajectoryGAN(ForecastTask):
         ]
 
     # --------------------------------------------------------------- training
-    def training_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+    def training_step(self, batch: Batch, batch_idx: int) -> None:
         """One critic update; plus one generator update after every ``n_critic``-th critic update."""
         self._check_geometry(batch)
         generator_opt, critic_opt = self.optimizers()
@@ -188,11 +189,11 @@ class TrajectoryGAN(ForecastTask):
             self.critic_step(batch, critic_opt)
             if self.critic_steps % self.hparams.n_critic == 0:
                 self.generator_step(batch, generator_opt)
-        B = batch["future"].shape[0]
+        B = len(batch)
         self.log("train/critic_steps", float(self.critic_steps), on_step=True, on_epoch=False, batch_size=B)
         self.log("train/generator_steps", float(self.generator_steps), on_step=True, on_epoch=False, batch_size=B)
 
-    def critic_step(self, batch: dict[str, Any], optimizer: Any) -> Tensor:
+    def critic_step(self, batch: Batch, optimizer: Any) -> Tensor:
         """Minimise ``E[D(fake)] - E[D(real)] + lambda * GP`` on one batch; returns the (detached) loss."""
         real, weight = self._real_futures(batch)
         critic = self.model.critic
@@ -225,7 +226,7 @@ class TrajectoryGAN(ForecastTask):
         self.log("train/critic_grad_norm", grad_norm.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         return loss.detach()
 
-    def generator_step(self, batch: dict[str, Any], optimizer: Any) -> Tensor:
+    def generator_step(self, batch: Batch, optimizer: Any) -> Tensor:
         """Minimise ``-E[D(fake)] (+ variety_loss_weight * variety loss)``; returns the (detached) loss."""
         real, weight = self._real_futures(batch)
         use_variety = self.hparams.variety_loss_weight > 0
@@ -235,7 +236,7 @@ class TrajectoryGAN(ForecastTask):
             adversarial = self.generator_loss_fn(self.model.critic(batch, samples[:, 0]), weight)
             loss = adversarial
             if use_variety:
-                variety, _ = self.variety_loss_fn(samples, batch["future"], batch["future_valid"].bool())
+                variety, _ = self.variety_loss_fn(samples, batch.future, batch.future_valid)
                 loss = loss + self.hparams.variety_loss_weight * variety
             self._check_finite("generator loss", loss)
             optimizer.zero_grad()
@@ -252,10 +253,10 @@ class TrajectoryGAN(ForecastTask):
         return loss.detach()
 
     @staticmethod
-    def _real_futures(batch: dict[str, Any]) -> tuple[Tensor, Tensor]:
+    def _real_futures(batch: Batch) -> tuple[Tensor, Tensor]:
         """Ground truth ``[B, T, 2]`` (unobserved points zeroed) and the adversarial weight ``[B]``."""
-        valid = batch["future_valid"].bool()
-        real = torch.where(valid[..., None], batch["future"], torch.zeros_like(batch["future"]))
+        future, valid = batch.require("future", "future_valid", by="TrajectoryGAN training")
+        real = torch.where(valid[..., None], future, torch.zeros_like(future))
         return real, valid.all(dim=-1).to(real.dtype)
 
     def _check_finite(self, name: str, loss: Tensor) -> None:

@@ -31,20 +31,21 @@ import torch
 from lightning.pytorch import LightningModule, Trainer
 from lightning.pytorch.callbacks import BasePredictionWriter
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.io import atomic_path
 
 ARRAY_KEYS = ("samples", "scene_id", "actor_id", "timestep", "origin_world", "heading_world")
 _REQUIRED = ("samples", "scene_id", "actor_id", "timestep")
 
 
-def prediction_output(samples: torch.Tensor, batch: Mapping[str, Any]) -> dict[str, Any]:
+def prediction_output(samples: torch.Tensor, batch: Batch) -> dict[str, Any]:
     """What a task's ``predict_step`` returns for ``samples [B, K, T, 2]`` of ``batch``.
 
     ``samples`` float32 ``[B, K, T, 2]`` (CPU, actor frame), ``scene_id``/``actor_id`` (lists of str),
     ``timestep`` int64 ``[B]`` (-1 where ``meta`` has none), plus ``origin_world [B, 2]`` /
     ``heading_world [B]`` (float64) when every ``meta`` has them.
     """
-    meta = batch.get("meta") or [{} for _ in range(samples.shape[0])]
+    meta = batch.meta or [{} for _ in range(samples.shape[0])]
     out: dict[str, Any] = {
         "samples": samples.detach().float().cpu(),
         "scene_id": [str(m.get("scene_id", "")) for m in meta],

@@ -19,6 +19,7 @@ from lightning.pytorch.cli import OptimizerCallable
 from torch import Tensor, nn
 from torch.optim import Optimizer
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.checks import check_counts
 from scgan_zoo.models import create_model
 from scgan_zoo.models import social as _social  # noqa: F401  (registers the ``social_lstm`` name)
@@ -74,18 +75,18 @@ class SocialLSTMTask(ForecastTask):
     def configure_optimizers(self) -> Optimizer:
         return self.optimizer(self.model.parameters())
 
-    def forward(self, batch: dict[str, Any], num_samples: int = 1) -> Tensor:
+    def forward(self, batch: Batch, num_samples: int = 1) -> Tensor:
         """Sample ``[B, K, T, 2]`` trajectories (actor frame, metres)."""
         return self.sample(batch, num_samples)
 
-    def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
+    def training_step(self, batch: Batch, batch_idx: int) -> Tensor:
         loss = self.model.nll(batch)
-        self.log("train/nll", loss, on_step=True, on_epoch=True, batch_size=batch["future"].shape[0], sync_dist=True)
+        self.log("train/nll", loss, on_step=True, on_epoch=True, batch_size=len(batch), sync_dist=True)
         return loss
 
-    def sample(self, batch: dict[str, Any], num_samples: int) -> Tensor:
+    def sample(self, batch: Batch, num_samples: int) -> Tensor:
         return self.model(batch, num_samples=num_samples)
 
-    def log_evaluation_extras(self, batch: dict[str, Any], stage: str) -> None:
-        B = batch["future"].shape[0]
+    def log_evaluation_extras(self, batch: Batch, stage: str) -> None:
+        B = len(batch)
         self.log(f"{stage}/nll", self.model.nll(batch), on_step=False, on_epoch=True, batch_size=B, sync_dist=True)

@@ -80,7 +80,7 @@ def test_manifest_counts_equal_shard_contents_and_splits_are_by_scene(synth_refe
         assert len(scenes_of[split]) == info["scenes"]
         # The datamodule's evaluation pass reads the same samples.
         dm = TrajectoryDataModule(root=str(synth_reference), batch_size=7, num_workers=0)
-        got = [(mm["scene_id"], mm["actor_id"], mm["timestep"]) for b in dm._loader(split, train=False) for mm in b["meta"]]
+        got = [(mm["scene_id"], mm["actor_id"], mm["timestep"]) for b in dm._loader(split, train=False) for mm in b.meta]
         assert got == [(s["meta"]["scene_id"], s["meta"]["actor_id"], s["meta"]["timestep"]) for s in samples]
     assert not scenes_of["train"] & scenes_of["val"] and not scenes_of["train"] & scenes_of["test"]
     assert not scenes_of["val"] & scenes_of["test"]

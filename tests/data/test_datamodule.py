@@ -4,14 +4,15 @@ import numpy as np
 import pytest
 import torch
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.data import TrajectoryDataModule
-from scgan_zoo.data.datamodule import ShardStream, collate_drivable, to_float_batch
+from scgan_zoo.data.datamodule import ShardStream, collate_drivable
 from scgan_zoo.data.shards import encode_sample, write_shard
 from tests.data._fake import FIELD, RASTER, fake_sample, write_fake_dataset
 
 
 def keys_of(batches):
-    return [(m["scene_id"], m["actor_id"]) for b in batches for m in b["meta"]]
+    return [(m["scene_id"], m["actor_id"]) for b in batches for m in b.meta]
 
 
 @pytest.fixture
@@ -23,14 +24,17 @@ def dataset(tmp_path):
 def test_batch_layout_and_float_conversion(dataset):
     dm = TrajectoryDataModule(root=str(dataset), batch_size=4, num_workers=0, train_metric_data=True)
     batch = next(iter(dm.train_dataloader()))
-    assert batch["raster"].shape == (4, 3, RASTER.height, RASTER.width) and batch["raster"].dtype == torch.uint8
-    assert batch["history"].shape == (4, 5, 6) and batch["future"].shape == (4, 8, 2)
-    assert batch["neighbors"].shape == (4, 2, 5, 6) and batch["neighbors_valid"].dtype == torch.bool
-    assert batch["drivable_dist"].shape == (4, FIELD.height, FIELD.width)
-    assert len(batch["drivable"]) == 4 and isinstance(batch["drivable"][0], bytes) and len(batch["meta"]) == 4
-    f = to_float_batch(dict(batch))
-    assert f["raster"].dtype == torch.float32 and 0 <= f["raster"].min() and f["raster"].max() <= 1
-    assert torch.equal(f["raster"] * 255, batch["raster"].float())
+    assert isinstance(batch, Batch) and len(batch) == 4
+    assert batch.raster.shape == (4, 3, RASTER.height, RASTER.width) and batch.raster.dtype == torch.uint8
+    assert batch.history.shape == (4, 5, 6) and batch.future.shape == (4, 8, 2)
+    assert batch.neighbors.shape == (4, 2, 5, 6) and batch.neighbors_valid.dtype == torch.bool
+    assert batch.drivable.dist.shape == (4, FIELD.height, FIELD.width) and batch.drivable.dist.dtype == torch.float16
+    assert len(batch.drivable.wkb) == 4 and isinstance(batch.drivable.wkb[0], bytes) and len(batch.meta) == 4
+    assert batch.raster_geometry == RASTER and batch.drivable.geometry == FIELD
+    f = batch.to_float()
+    assert f.raster.dtype == torch.float32 and 0 <= f.raster.min() and f.raster.max() <= 1
+    assert torch.equal(f.raster * 255, batch.raster.float()) and f.drivable.dist.dtype == torch.float32
+    assert f.to_float() is f  # already float: no copy
 
 
 def test_training_batches_leave_the_metric_data_undecoded(dataset, monkeypatch):
@@ -41,11 +45,11 @@ def test_training_batches_leave_the_metric_data_undecoded(dataset, monkeypatch):
     monkeypatch.setattr(dmod, "decode_sample", lambda raw, keys, *a: decoded.append(keys) or real(raw, keys, *a))
     dm = TrajectoryDataModule(root=str(dataset), batch_size=4, num_workers=0)
     train = next(iter(dm.train_dataloader()))
-    assert not any(k.startswith("drivable") for k in train) and len(train["meta"]) == 4
+    assert train.drivable is None and len(train.meta) == 4
     assert all("drivable_dist.npy" not in keys for keys in decoded)
-    assert to_float_batch(dict(train))["raster"].dtype == torch.float32
+    assert train.to_float().raster.dtype == torch.float32
     val = next(iter(dm.val_dataloader()))  # evaluation batches keep everything the metrics read
-    assert val["drivable_dist"].shape[1:] == (FIELD.height, FIELD.width) and len(val["drivable"]) == len(val["meta"])
+    assert val.drivable.dist.shape[1:] == (FIELD.height, FIELD.width) and len(val.drivable.wkb) == len(val.meta)
 
 
 def test_in_memory_training_gives_the_same_stream_and_reads_once(dataset, monkeypatch):
@@ -259,10 +263,10 @@ def test_prepare_data_resumes_an_interrupted_synthetic_generation(tmp_path, monk
 def test_batch_carries_the_kink_cells_as_an_index_map(dataset):
     dm = TrajectoryDataModule(root=str(dataset), batch_size=4, num_workers=0)
     batch = next(iter(dm.val_dataloader()))
-    kinds = {k: batch[k] for k in ("drivable_kink_index", "drivable_kink_segments", "drivable_segments")}
-    assert kinds["drivable_kink_index"].shape == (4, FIELD.height, FIELD.width)
-    assert kinds["drivable_kink_segments"].shape[0] == 4 and kinds["drivable_kink_segments"].shape[2] == 4
-    assert kinds["drivable_segments"].shape[0] == 4 and kinds["drivable_segments"].shape[2] == 9
+    d = batch.drivable
+    assert d.refined and d.kink_index.shape == (4, FIELD.height, FIELD.width)
+    assert d.kink_segments.shape[0] == 4 and d.kink_segments.shape[2] == 4
+    assert d.segments.shape[0] == 4 and d.segments.shape[2] == 9
 
 
 def test_collate_drivable_pads_and_maps_kink_cells():

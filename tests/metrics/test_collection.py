@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import shapely
 import torch
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.metrics import DisplacementError, OffRoadDistance, OffRoadFalsePositive, paper_metrics
+from scgan_zoo.metrics.functional import mean_offroad_distance, offroad_false_positive_rate
 from tests.metrics.helpers import FIELD, naive_signed_field
 
 COLUMNS = [
@@ -15,20 +19,20 @@ COLUMNS = [
 ]
 
 
-def _batch(B: int = 3, T: int = 4, seed: int = 0) -> tuple[torch.Tensor, dict]:
+def _batch(B: int = 3, T: int = 4, seed: int = 0) -> tuple[torch.Tensor, Batch]:
     g = torch.Generator().manual_seed(seed)
     regions = [shapely.box(-5.0, -2.0 - i, 25.0, 2.0 + i) for i in range(B - 1)] + [shapely.Polygon()]
     future = torch.stack([torch.linspace(2, 16, T), torch.zeros(T)], -1).expand(B, T, 2).clone()
     valid = torch.ones(B, T, dtype=torch.bool)
     valid[0, -1] = False
     preds = future[:, None] + 2.5 * torch.randn(B, 24, T, 2, generator=g)
-    batch = {
+    batch = Batch.from_dict({
         "future": future,
         "future_valid": valid,
         "drivable": [shapely.to_wkb(r) if not r.is_empty else b"" for r in regions],
         "drivable_dist": torch.stack([naive_signed_field(r) for r in regions]),
         "meta": [{"drivable_dist_geometry": FIELD.to_dict()} for _ in range(B)],
-    }
+    })
     return preds, batch
 
 
@@ -39,17 +43,17 @@ def test_columns_match_the_individual_metrics():
     metrics.update(preds, batch)
     values = metrics.compute()
     assert sorted(values) == sorted(COLUMNS)
-    region_kwargs = {"drivable_wkb": batch["drivable"], "drivable_dist": batch["drivable_dist"], "field_geometry": FIELD}
+    region_kwargs = {"drivable_wkb": batch.drivable.wkb, "drivable_dist": batch.drivable.dist, "field_geometry": FIELD}
     for point in ("avg", "final"):
         for over, k in (("mean", 3), ("min", 3), ("min", 20)):
             ref = DisplacementError(point, over)
-            ref.update(preds[:, :k], batch["future"], batch["future_valid"])
+            ref.update(preds[:, :k], batch.future, batch.future_valid)
             assert values[f"l2_{over}{k}_{point}"].item() == pytest.approx(ref.compute().item())
         ord_ = OffRoadDistance(point)
-        ord_.update(preds[:, :3], batch["future"], batch["future_valid"], **region_kwargs)
+        ord_.update(preds[:, :3], batch.future, batch.future_valid, **region_kwargs)
         assert values[f"ord_mean3_{point}"].item() == pytest.approx(ord_.compute().item())
         orfp = OffRoadFalsePositive(point)
-        orfp.update(preds[:, :3], batch["future"], batch["future_valid"], **region_kwargs)
+        orfp.update(preds[:, :3], batch.future, batch.future_valid, **region_kwargs)
         assert values[f"orfp_mean3_{point}"].item() == pytest.approx(orfp.compute().item())
     assert values["l2_min20_avg"] <= values["l2_min3_avg"] <= values["l2_mean3_avg"]
 
@@ -77,7 +81,7 @@ def test_equal_states_do_not_merge_columns():
     # Predictions on the road: every ORD column is 0 with the same count after the first batch;
     # the columns must still be updated separately on later batches.
     preds, batch = _batch()
-    on_road = batch["future"][:, None].expand_as(preds).clone()
+    on_road = batch.future[:, None].expand_as(preds).clone()
     metrics = paper_metrics()
     metrics.update(on_road, batch)
     metrics.update(preds, batch)
@@ -91,7 +95,22 @@ def test_clear_errors():
         paper_metrics().update(preds[:, :19], batch)
     with pytest.raises(ValueError, match="target must be"):
         paper_metrics().update(preds[:, :, :3], batch)
-    with pytest.raises(KeyError, match="drivable"):
-        paper_metrics().update(preds, {k: v for k, v in batch.items() if k != "drivable"})
-    with pytest.raises(TypeError, match="batch dict"):
-        paper_metrics().update(preds, batch["future"])
+    with pytest.raises(ValueError, match="reads Batch.drivable"):
+        paper_metrics().update(preds, replace(batch, drivable=None))
+    with pytest.raises(TypeError, match="scgan_zoo.batch.Batch"):
+        paper_metrics().update(preds, batch.future)
+
+
+def test_public_functions_equal_the_metric_classes():
+    preds, batch = _batch()
+    d = batch.drivable
+    kw = {"drivable_dist": d.dist, "field_geometry": d.geometry}
+    ord_ = OffRoadDistance("final")
+    ord_.update(preds, batch.future, batch.future_valid, drivable_wkb=d.wkb, **kw)
+    assert mean_offroad_distance(preds, d.wkb, batch.future_valid, point="final", **kw).item() == pytest.approx(
+        ord_.compute().item())
+    orfp = OffRoadFalsePositive("avg", "exact", tolerance=0.5)
+    orfp.update(preds, batch.future, batch.future_valid, drivable_wkb=d.wkb)
+    assert offroad_false_positive_rate(
+        preds, batch.future, d.wkb, batch.future_valid, path="exact", tolerance=0.5
+    ).item() == pytest.approx(orfp.compute().item())

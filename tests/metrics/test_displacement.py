@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.metrics import DisplacementError
 from scgan_zoo.metrics.functional import displacement_error
 
@@ -86,7 +87,7 @@ def test_accumulates_over_actors_not_batches():
 
 def test_batch_path_and_errors():
     m = DisplacementError()
-    m.update_from_batch(PREDS, {"future": TARGET, "future_valid": torch.ones(1, 2, dtype=torch.bool)})
+    m.update_from_batch(PREDS, Batch(future=TARGET, future_valid=torch.ones(1, 2, dtype=torch.bool)))
     assert m.compute().item() == pytest.approx(2.75)
     with pytest.raises(ValueError, match="target must be"):
         m.update(PREDS, torch.zeros(1, 3, 2))
@@ -96,8 +97,8 @@ def test_batch_path_and_errors():
         m.update(PREDS[0], TARGET)
     with pytest.raises(ValueError, match="NaN"):
         m.update(torch.full_like(PREDS, math.nan), TARGET)
-    with pytest.raises(KeyError, match="future"):
-        m.update_from_batch(PREDS, {"history": TARGET})
+    with pytest.raises(ValueError, match="reads Batch.future"):
+        m.update_from_batch(PREDS, Batch(history=TARGET, history_valid=torch.ones(1, 2, dtype=torch.bool)))
     with pytest.raises(ValueError, match="over_samples"):
         DisplacementError("avg", "median")
 

@@ -9,6 +9,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.metrics import DisplacementError, OffRoadDistance, OffRoadFalsePositive, paper_metrics
 from tests.metrics.test_collection import _batch
 
@@ -27,11 +28,7 @@ def _metrics() -> dict:
     }
 
 
-def _take(batch: dict, lo: int, hi: int) -> dict:
-    return {k: v[lo:hi] for k, v in batch.items()}
-
-
-def _evaluate(preds: torch.Tensor, batch: dict) -> dict[str, float]:
+def _evaluate(preds: torch.Tensor, batch: Batch) -> dict[str, float]:
     values = {}
     for name, m in _metrics().items():
         m.update_from_batch(preds, batch)
@@ -48,7 +45,7 @@ def _worker(rank: int, port: int, out: str) -> None:
         torch.set_num_threads(1)
         preds, batch = _batch(B=5, seed=3)
         lo, hi = SPLITS[rank]
-        values = _evaluate(preds[lo:hi], _take(batch, lo, hi))  # compute() syncs across ranks
+        values = _evaluate(preds[lo:hi], batch[lo:hi])  # compute() syncs across ranks
         if rank == 0:
             torch.save(values, out)
     finally:
@@ -74,5 +71,5 @@ def test_synced_value_equals_single_process(tmp_path):
         assert synced[name] == pytest.approx(single[name], rel=1e-6, nan_ok=True), name
     # the shards alone disagree with the whole, so the test would catch a missing sync
     lo, hi = SPLITS[0]
-    alone = _evaluate(preds[lo:hi], _take(batch, lo, hi))
+    alone = _evaluate(preds[lo:hi], batch[lo:hi])
     assert alone["ade_mean"] != pytest.approx(single["ade_mean"])

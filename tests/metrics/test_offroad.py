@@ -8,9 +8,10 @@ import pytest
 import shapely
 import torch
 
+from scgan_zoo.batch import Batch, DrivableRegions
 from scgan_zoo.data.datamodule import collate_drivable
 from scgan_zoo.geometry import RasterGeometry
-from scgan_zoo.metrics import FieldLookup, OffRoadDistance, OffRoadFalsePositive, field_geometry_from_batch
+from scgan_zoo.metrics import FieldLookup, OffRoadDistance, OffRoadFalsePositive
 from scgan_zoo.metrics.functional import (
     BoundaryRefinement,
     exact_offroad_distance,
@@ -152,14 +153,15 @@ def test_corrupt_field_values_fall_back(road_field):
 
 
 def test_batch_path_and_errors(road_field):
-    batch = {
+    flat = {
         "future": TARGET_ON,
         "future_valid": torch.ones(1, 2, dtype=torch.bool),
         "drivable": [ROAD_WKB],
         "drivable_dist": road_field,
         "meta": [{"drivable_dist_geometry": FIELD.to_dict()}],
     }
-    assert field_geometry_from_batch(batch) == FIELD
+    batch = Batch.from_dict(flat)
+    assert batch.drivable.geometry == FIELD
     for path in ("exact", "fast"):
         m = OffRoadFalsePositive("avg", path)
         m.update_from_batch(PREDS, batch)
@@ -173,12 +175,10 @@ def test_batch_path_and_errors(road_field):
         OffRoadDistance(path="exact").update(PREDS, drivable_wkb=[shapely.to_wkb(shapely.Point(0, 0))])
     with pytest.raises(ValueError, match=r"drivable_wkb\[0\]: not a valid WKB"):
         OffRoadDistance(path="exact").update(PREDS, drivable_wkb=[b"\x01garbage"])
-    bad_meta = dict(batch, meta=[{"drivable_dist_geometry": FIELD.to_dict()}, {"drivable_dist_geometry": {}}])
-    with pytest.raises(ValueError, match=r'\["meta"\]\[1\]\["drivable_dist_geometry"\]'):
-        field_geometry_from_batch(bad_meta)
-    mixed = dict(batch, meta=[{"drivable_dist_geometry": g.to_dict()} for g in (FIELD, FIELD.scaled(0.5))])
-    with pytest.raises(ValueError, match="share one distance-field geometry"):
-        field_geometry_from_batch(mixed)
+    with pytest.raises(ValueError, match=r"reads Batch.drivable"):
+        OffRoadDistance().update_from_batch(PREDS, Batch(future=TARGET_ON))
+    with pytest.raises(ValueError, match=r"path='fast'\) reads Batch.drivable.dist"):
+        OffRoadDistance().update_from_batch(PREDS, Batch(future=TARGET_ON, drivable=DrivableRegions([ROAD_WKB])))
     with pytest.raises(ValueError, match="path"):
         OffRoadDistance(path="approx")
 
@@ -223,11 +223,14 @@ def test_field_lookup_validation():
 
 # ----------------------------------------------------------------------------- stored kink cells
 # Points inside FIELD's pixel-centre grid: x in [-10, 29.5], y in [-14.5, 15].
+def _refinement(fields):
+    return BoundaryRefinement(fields["drivable_kink_index"], fields["drivable_kink_segments"], fields["drivable_segments"])
+
+
 def _refined_inputs(regions, geometry=FIELD):
     """Fields and their `BoundaryRefinement` as a datamodule batch carries them."""
     fields = collate_drivable([drivable_field(r, geometry).sample_entries() for r in regions])
-    refinement = BoundaryRefinement.from_batch(fields)
-    return fields["drivable_dist"].float(), refinement
+    return fields["drivable_dist"].float(), _refinement(fields)
 
 
 def _all_segments_distance(region, pts):
@@ -300,9 +303,7 @@ def test_refined_fast_path_batch_with_empty_regions_outside_points_and_nan(road_
 
 def test_refinement_from_batch_and_shape_errors():
     field, refinement = _refined_inputs([lane_regions()["road"]])
-    assert BoundaryRefinement.from_batch({"future": torch.zeros(1, 8, 2)}) is None
-    with pytest.raises(KeyError, match="drivable_segments"):
-        BoundaryRefinement.from_batch({"drivable_kink_index": 0, "drivable_kink_segments": 0})
+    assert BoundaryRefinement.from_regions(DrivableRegions([b""], torch.zeros(1, 3, 3))) is None
     pts = torch.zeros(1, 3, 2)
     bad = BoundaryRefinement(refinement.kink_index[:, :-1], refinement.kink_segments, refinement.segments)
     with pytest.raises(ValueError, match="drivable_kink_index"):
@@ -317,8 +318,8 @@ def test_metrics_use_the_batch_refinement():
     fields = collate_drivable([drivable_field(r, FIELD).sample_entries() for r in regions])
     g = torch.Generator().manual_seed(9)
     preds = torch.rand(3, 6, 8, 2, generator=g) * torch.tensor([39.5, 29.5]) + torch.tensor([-10.0, -14.5])
-    batch = {**fields, "drivable": [shapely.to_wkb(r) for r in regions], "future": preds[:, 0],
-             "meta": [{"drivable_dist_geometry": FIELD.to_dict()}] * 3}
+    batch = Batch.from_dict({**fields, "drivable": [shapely.to_wkb(r) for r in regions], "future": preds[:, 0],
+                             "meta": [{"drivable_dist_geometry": FIELD.to_dict()}] * 3})
     fast, exact = OffRoadDistance(), OffRoadDistance(path="exact")
     args, kwargs = fast.batch_inputs(batch)
     assert isinstance(kwargs["refinement"], BoundaryRefinement)
@@ -332,7 +333,7 @@ def test_marked_kink_cells_use_the_exact_distance():
     coarse = RasterGeometry(height=20, width=15, resolution=2.0, origin=(5, 7))
     region = lane_regions()["cross"]
     fields = collate_drivable([drivable_field(region, coarse).sample_entries()])
-    refinement = BoundaryRefinement.from_batch(fields)
+    refinement = _refinement(fields)
     g = torch.Generator().manual_seed(10)
     pts = torch.rand(1, 3000, 2, generator=g) * torch.tensor([38.0, 28.0]) + torch.tensor([-10.0, -13.0])
     fast, _, fallback = fast_offroad_distance(

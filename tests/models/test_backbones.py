@@ -50,6 +50,18 @@ def test_replace_batchnorm_gives_per_sample_groupnorm() -> None:
     torch.testing.assert_close(enc(x[:1]), out[:1], atol=1e-5, rtol=1e-4)
 
 
+def test_timm_encoder_interface_and_map_size_leave_batchnorm_alone() -> None:
+    enc = TimmEncoder("mobilenetv3_small_050", in_chans=3)
+    stats = {k: v.clone() for k, v in enc.state_dict().items()}
+    assert enc.feature_map_size((64, 48)) == (2, 2) and enc.training
+    assert all(torch.equal(v, enc.state_dict()[k]) for k, v in stats.items())
+    x = torch.randn(2, 3, 64, 48)
+    enc.eval()
+    feats = enc.forward_features(x)
+    assert feats.shape == (2, enc.out_features, 2, 2)
+    torch.testing.assert_close(enc(x), feats.mean(dim=(2, 3)))
+
+
 def test_replace_batchnorm_plain_module_matches_groupnorm_reference() -> None:
     net = nn.Sequential(nn.Conv2d(2, 4, 3), nn.BatchNorm2d(4))
     replace_batchnorm(net)
@@ -86,9 +98,10 @@ def test_dcgan_encoder_halves_per_block_and_doubles_channels(norm: str) -> None:
     assert [c.out_channels for c in convs] == [4, 8, 16]
     assert all(c.kernel_size == (4, 4) and c.stride == (2, 2) for c in convs)
     assert all(m.negative_slope == 0.2 for m in enc.modules() if isinstance(m, nn.LeakyReLU))
-    out = enc(torch.randn(2, 5, 32, 24))
-    assert out.shape == (2, 16, 4, 3) and enc.out_channels == 16
-    assert enc.pooled(torch.randn(2, 5, 32, 24)).shape == (2, 16)
+    x = torch.randn(2, 5, 32, 24)
+    out = enc.forward_features(x)
+    assert out.shape == (2, 16, 4, 3) and enc.out_features == 16 and enc.feature_map_size((32, 24)) == (4, 3)
+    torch.testing.assert_close(enc(x), out.mean(dim=(2, 3)))
 
 
 def test_dcgan_encoder_first_block_unnormalised_unless_asked() -> None:

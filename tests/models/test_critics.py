@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 import torch
 from torch import nn
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.models.backbones import DCGANEncoder, receptive_field
 from scgan_zoo.models.critics import SceneCompliantCritic, TrajectoryCritic
@@ -61,7 +63,7 @@ def critic_case(request) -> tuple[str, nn.Module]:
 def test_scores_one_finite_value_per_sample(critic_case, make_batch) -> None:
     _, critic = critic_case
     batch = make_batch(batch_size=3)
-    out = critic(batch, batch["future"])
+    out = critic(batch, batch.future)
     assert out.shape == (3,) and torch.isfinite(out).all()
 
 
@@ -69,15 +71,15 @@ def test_no_batchnorm_and_no_coupling_across_the_batch(critic_case, make_batch) 
     _, critic = critic_case
     assert not any(isinstance(m, nn.modules.batchnorm._BatchNorm) for m in critic.modules())
     batch = make_batch(batch_size=3)
-    full = critic(batch, batch["future"])
-    one = {k: v[1:2] for k, v in batch.items()}
-    torch.testing.assert_close(critic(one, one["future"]), full[1:2], atol=1e-5, rtol=1e-4)
+    full = critic(batch, batch.future)
+    one = batch[1:2]
+    torch.testing.assert_close(critic(one, one.future), full[1:2], atol=1e-5, rtol=1e-4)
 
 
 def test_gradient_penalty_backward_is_finite_and_reaches_trajectory_weights(critic_case, make_batch) -> None:
     _, critic = critic_case
     batch = make_batch(batch_size=3)
-    traj = batch["future"].clone().requires_grad_(True)
+    traj = batch.future.clone().requires_grad_(True)
     (grad,) = torch.autograd.grad(critic(batch, traj).sum(), traj, create_graph=True)
     assert torch.isfinite(grad).all() and (grad.flatten(1).norm(dim=1) > 0).all()
     penalty = ((grad.flatten(1).norm(dim=1) - 1) ** 2).mean()
@@ -96,17 +98,16 @@ def test_gradient_penalty_backward_is_finite_and_reaches_trajectory_weights(crit
 def test_double_backward_matches_finite_differences(name: str, make_batch) -> None:
     torch.manual_seed(0)
     critic = CRITICS[name]().double()
-    batch = {k: v.double() if torch.is_tensor(v) and v.is_floating_point() else v
-             for k, v in make_batch(batch_size=2).items()}
-    traj = batch["future"].clone().requires_grad_(True)
+    batch = make_batch(batch_size=2).apply(lambda v: v.double() if v.is_floating_point() else v)
+    traj = batch.future.clone().requires_grad_(True)
     assert torch.autograd.gradgradcheck(lambda t: critic(batch, t), (traj,), atol=1e-5, rtol=1e-3)
 
 
 def test_scene_dependence(critic_case, make_batch) -> None:
     name, critic = critic_case
     batch = make_batch(batch_size=3)
-    other = dict(batch, raster=torch.rand(batch["raster"].shape, generator=torch.Generator().manual_seed(7)))
-    a, b = critic(batch, batch["future"]), critic(other, batch["future"])
+    other = replace(batch, raster=torch.rand(batch.raster.shape, generator=torch.Generator().manual_seed(7)))
+    a, b = critic(batch, batch.future), critic(other, batch.future)
     if name in SEES_SCENE:
         assert not torch.allclose(a, b, atol=1e-6)
     else:
@@ -116,26 +117,26 @@ def test_scene_dependence(critic_case, make_batch) -> None:
 def test_history_dependence(critic_case, make_batch) -> None:
     _, critic = critic_case
     batch = make_batch(batch_size=3)
-    moved = dict(batch, history=batch["history"].clone())
-    moved["history"][:, :, 2] += 3.0  # other past speeds
-    assert not torch.allclose(critic(batch, batch["future"]), critic(moved, batch["future"]), atol=1e-6)
+    moved = replace(batch, history=batch.history.clone())
+    moved.history[:, :, 2] += 3.0  # other past speeds
+    assert not torch.allclose(critic(batch, batch.future), critic(moved, batch.future), atol=1e-6)
     # Values at invalid steps are ignored.
-    batch["history_valid"][:, 0] = False
-    junk = dict(batch, history=batch["history"].clone())
-    junk["history"][:, 0] = 1e3
-    torch.testing.assert_close(critic(junk, batch["future"]), critic(batch, batch["future"]))
+    batch.history_valid[:, 0] = False
+    junk = replace(batch, history=batch.history.clone())
+    junk.history[:, 0] = 1e3
+    torch.testing.assert_close(critic(junk, batch.future), critic(batch, batch.future))
 
 
 def test_trajectory_dependence(critic_case, make_batch) -> None:
     _, critic = critic_case
     batch = make_batch(batch_size=3)
-    shifted = batch["future"] + torch.tensor([0.0, 3.0])
-    assert not torch.allclose(critic(batch, batch["future"]), critic(batch, shifted), atol=1e-6)
+    shifted = batch.future + torch.tensor([0.0, 3.0])
+    assert not torch.allclose(critic(batch, batch.future), critic(batch, shifted), atol=1e-6)
 
 
 def test_max_occupancy_is_blind_to_time_order_per_step_is_not(make_batch) -> None:
     batch = make_batch(batch_size=3)
-    traj = batch["future"]
+    traj = batch.future
     rev = traj.flip(1)
     torch.manual_seed(0)
     one_channel = sc_critic(occupancy="max")
@@ -155,7 +156,7 @@ def test_input_stack_channels_and_occupancy_peak_of_one(make_batch) -> None:
     traj = g.to_actor(pixels)[None].expand(2, -1, -1).clone()
     stack = sc_critic().input_stack(batch, traj)
     assert stack.shape == (2, 3 + FUTURE_STEPS, g.height, g.width)
-    torch.testing.assert_close(stack[:, :3], batch["raster"])
+    torch.testing.assert_close(stack[:, :3], batch.raster)
     occ = stack[:, 3:]
     # A point on a pixel centre gives exactly exp(0) = 1 there: density * 2 pi sigma^2.
     for t, (r, c) in enumerate(pixels.long().tolist()):
@@ -172,7 +173,7 @@ def test_sc_critic_gradient_wrt_traj_pulls_each_point(make_batch) -> None:
     torch.manual_seed(0)
     critic = sc_critic()
     batch = make_batch(batch_size=3)
-    traj = batch["future"].clone().requires_grad_(True)
+    traj = batch.future.clone().requires_grad_(True)
     critic(batch, traj).sum().backward()
     assert (traj.grad.norm(dim=-1) > 0).all()  # every point of every sample gets a gradient
 
@@ -198,9 +199,9 @@ def test_bad_inputs_raise(make_batch) -> None:
     batch = make_batch(batch_size=2)
     critic = sc_critic()
     with pytest.raises(ValueError, match="traj"):
-        critic(batch, batch["future"][:, :4])
+        critic(batch, batch.future[:, :4])
     with pytest.raises(ValueError, match="raster"):
-        critic(dict(batch, raster=batch["raster"][..., :16]), batch["future"])
+        critic(replace(batch, raster=batch.raster[..., :16], raster_geometry=None), batch.future)
     with pytest.raises(ValueError, match="occupancy"):
         sc_critic(occupancy="mean")
     with pytest.raises(ValueError, match="encoder"):
@@ -235,8 +236,8 @@ def _trajectory_sensitivity(critic: nn.Module, geometry: RasterGeometry, speed: 
     """Mean over a batch of |dD / d traj| for realistic 4 s trajectories near a constant-speed line."""
     g = torch.Generator().manual_seed(seed)
     B = 4
-    batch = {"raster": torch.rand(B, 3, geometry.height, geometry.width, generator=g) * 0.5,
-             "history": _straight_history(B, speed), "history_valid": torch.ones(B, 5, dtype=torch.bool)}
+    batch = Batch(raster=torch.rand(B, 3, geometry.height, geometry.width, generator=g) * 0.5,
+                  history=_straight_history(B, speed), history_valid=torch.ones(B, 5, dtype=torch.bool))
     t = torch.arange(1, FUTURE_STEPS + 1) * 0.5
     traj = torch.stack((10.0 * t, torch.zeros(FUTURE_STEPS)), -1).expand(B, -1, -1) + torch.randn(B, FUTURE_STEPS, 2, generator=g)
     traj = traj.clone().requires_grad_(True)
@@ -271,7 +272,7 @@ def test_receptive_field_matches_the_gradient_support() -> None:
     torch.manual_seed(0)
     net = DCGANEncoder(1, 2, num_blocks=3, norm="none")
     x = torch.randn(1, 1, 64, 64, requires_grad=True)
-    out = net(x)
+    out = net.forward_features(x)
     out[0, :, 4, 4].sum().backward()
     rows = torch.nonzero(x.grad[0, 0].abs().sum(dim=1)).flatten()
     assert int(rows.max() - rows.min() + 1) == receptive_field(net)[0] == 22
@@ -306,6 +307,6 @@ def test_full_map_head_relates_far_apart_pixels(make_batch) -> None:
     torch.manual_seed(0)
     critic = sc_critic(head="full")
     batch = make_batch(batch_size=1)
-    raster = batch["raster"].clone().requires_grad_(True)
-    critic({**batch, "raster": raster}, batch["future"]).sum().backward()
+    raster = batch.raster.clone().requires_grad_(True)
+    critic(replace(batch, raster=raster), batch.future).sum().backward()
     assert (raster.grad[0].abs().sum(dim=0) > 0).float().mean() > 0.9

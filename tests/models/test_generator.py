@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -74,21 +76,21 @@ def test_bad_noise_shapes_raise(make_batch) -> None:
 def test_invalid_history_steps_are_ignored_valid_ones_are_not(make_batch) -> None:
     gen = tiny_generator()
     batch = make_batch(batch_size=2)
-    batch["history_valid"][:, 0] = False
+    batch.history_valid[:, 0] = False
     z = torch.randn(2, 1, gen.noise_dim)
     with torch.no_grad():
         ref = gen(batch, noise=z)
-        junk = dict(batch, history=batch["history"].clone())
-        junk["history"][:, 0] = 1e3
+        junk = replace(batch, history=batch.history.clone())
+        junk.history[:, 0] = 1e3
         torch.testing.assert_close(gen(junk, noise=z), ref)
-        moved = dict(batch, history=batch["history"].clone())
-        moved["history"][:, -1, 2] += 5.0  # current speed
+        moved = replace(batch, history=batch.history.clone())
+        moved.history[:, -1, 2] += 5.0  # current speed
         assert not torch.allclose(gen(moved, noise=z), ref)
 
 
 def test_scene_matters_unless_disabled(make_batch) -> None:
     batch = make_batch(batch_size=2)
-    other = dict(batch, raster=torch.rand_like(batch["raster"]))
+    other = replace(batch, raster=torch.rand_like(batch.raster))
     z = torch.randn(2, 1, 4)
     with torch.no_grad():
         gen = tiny_generator()
@@ -116,7 +118,7 @@ def _moving_batch(make_batch, speed: float = 8.0):
     h = torch.zeros(3, 5, 6)
     h[:, :, 0] = -speed * 0.1 * torch.arange(4, -1, -1)
     h[:, :, 2] = speed
-    return {**batch, "history": h, "history_valid": torch.ones(3, 5, dtype=torch.bool)}
+    return replace(batch, history=h, history_valid=torch.ones(3, 5, dtype=torch.bool))
 
 
 def test_cv_residual_starts_near_constant_velocity_and_absolute_near_the_actor(make_batch) -> None:

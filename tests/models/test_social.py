@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 import torch
 from torch.distributions import MultivariateNormal
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.models import create_model
 from scgan_zoo.models.gan import GANModel
 from scgan_zoo.models.layers import plain_lstm_cell
@@ -40,22 +42,20 @@ def tiny_critic(**kw) -> SocialGANCritic:
     return SocialGANCritic(**{"embedding_dim": 8, "hidden_dim": 12, "mlp_dim": 16, **kw})
 
 
-def batch_with_neighbor(B: int = 2, N: int = 3) -> dict:
+def batch_with_neighbor(B: int = 2, N: int = 3) -> Batch:
     """Neighbour 0 observed and static at (5, 2) m, the other rows padding."""
     batch = random_batch(B, max_neighbors=N, seed=1)
-    batch["neighbors"].zero_()
-    batch["neighbors_valid"].zero_()
-    batch["neighbors"][:, 0, :, 0] = 5.0
-    batch["neighbors"][:, 0, :, 1] = 2.0
-    batch["neighbors_valid"][:, 0] = True
+    batch.neighbors.zero_()
+    batch.neighbors_valid.zero_()
+    batch.neighbors[:, 0, :, 0] = 5.0
+    batch.neighbors[:, 0, :, 1] = 2.0
+    batch.neighbors_valid[:, 0] = True
     return batch
 
 
-def no_neighbor_batch(B: int = 2) -> dict:
+def no_neighbor_batch(B: int = 2) -> Batch:
     batch = random_batch(B, max_neighbors=3)
-    batch["neighbors"] = batch["neighbors"][:, :0]
-    batch["neighbors_valid"] = batch["neighbors_valid"][:, :0]
-    return batch
+    return replace(batch, neighbors=batch.neighbors[:, :0], neighbors_valid=batch.neighbors_valid[:, :0])
 
 
 # ---------------------------------------------------------------------- math pieces
@@ -139,7 +139,7 @@ def test_plain_lstm_cell_matches_lstmcell():
 @pytest.mark.parametrize("make", [no_neighbor_batch, batch_with_neighbor, lambda: random_batch(3, max_neighbors=4)])
 def test_social_lstm_shapes(make):
     batch = make()
-    B = batch["future"].shape[0]
+    B = batch.future.shape[0]
     model = tiny_lstm()
     assert model(batch, num_samples=5).shape == (B, 5, 8, 2)
     assert model(batch, mean=True).shape == (B, 1, 8, 2)
@@ -159,15 +159,15 @@ def _constant_gaussian(model: SocialLSTM, mu, sigma, rho) -> None:
 
 def test_social_lstm_nll_matches_hand_computation_for_a_known_gaussian():
     batch = random_batch(3, max_neighbors=2)
-    batch["future_valid"][1, 5:] = False
+    batch.future_valid[1, 5:] = False
     model = tiny_lstm()
     mu, sigma, rho = (1.5, -0.2), (0.7, 1.3), 0.4
     _constant_gaussian(model, mu, sigma, rho)
     cov = torch.tensor([[sigma[0] ** 2, rho * sigma[0] * sigma[1]], [rho * sigma[0] * sigma[1], sigma[1] ** 2]])
     ref_dist = MultivariateNormal(torch.tensor(mu, dtype=torch.float64), covariance_matrix=cov.double())
-    fut = batch["future"].double()
+    fut = batch.future.double()
     disp = torch.diff(torch.cat((torch.zeros(3, 1, 2, dtype=torch.float64), fut), dim=1), dim=1)
-    valid = batch["future_valid"]
+    valid = batch.future_valid
     ref = -ref_dist.log_prob(disp)[valid].mean()
     assert model.nll(batch).item() == pytest.approx(ref.item(), rel=1e-4)
     # the mean roll-out of a constant Gaussian is k * mu
@@ -178,11 +178,11 @@ def test_social_lstm_nll_matches_hand_computation_for_a_known_gaussian():
 def test_social_lstm_nll_ignores_unobserved_future_points():
     batch = random_batch(2, max_neighbors=2)
     model = tiny_lstm()
-    batch["future_valid"][:, 3] = False
+    batch.future_valid[:, 3] = False
     before = model.nll(batch)
-    batch["future"][:, 3] += 50.0
+    batch.future[:, 3] += 50.0
     torch.testing.assert_close(model.nll(batch), before)
-    batch["future"][:, 4] += 1.0
+    batch.future[:, 4] += 1.0
     assert not torch.allclose(model.nll(batch), before)
 
 
@@ -206,13 +206,13 @@ def test_social_lstm_uses_valid_neighbors_only():
     model = tiny_lstm()
     batch = batch_with_neighbor()
     base = model(batch, mean=True)
-    moved = {k: (v.clone() if torch.is_tensor(v) else v) for k, v in batch.items()}
-    moved["neighbors"][:, 0, :, 1] = -3.0  # another cell of the target's grid
+    moved = batch.apply(torch.clone)
+    moved.neighbors[:, 0, :, 1] = -3.0  # another cell of the target's grid
     assert not torch.allclose(model(moved, mean=True), base)
-    padded = {k: (v.clone() if torch.is_tensor(v) else v) for k, v in batch.items()}
-    padded["neighbors"][:, 1:] = torch.randn_like(padded["neighbors"][:, 1:]) * 3
+    padded = batch.apply(torch.clone)
+    padded.neighbors[:, 1:] = torch.randn_like(padded.neighbors[:, 1:]) * 3
     assert torch.equal(model(padded, mean=True), base)
-    trimmed = {**batch, "neighbors": batch["neighbors"][:, :1], "neighbors_valid": batch["neighbors_valid"][:, :1]}
+    trimmed = replace(batch, neighbors=batch.neighbors[:, :1], neighbors_valid=batch.neighbors_valid[:, :1])
     torch.testing.assert_close(model(trimmed, mean=True), base)  # padding rows contribute nothing
 
 
@@ -239,11 +239,11 @@ def test_pool_hidden_net_is_a_masked_max():
 @pytest.mark.parametrize("make", [no_neighbor_batch, batch_with_neighbor, lambda: random_batch(3, max_neighbors=4)])
 def test_social_gan_shapes(make, pool_every_timestep):
     batch = make()
-    B = batch["future"].shape[0]
+    B = batch.future.shape[0]
     gen = tiny_generator(pool_every_timestep=pool_every_timestep)
     assert gen(batch, num_samples=3).shape == (B, 3, 8, 2)
     assert gen(batch, noise=torch.randn(B, 2, 4)).shape == (B, 2, 8, 2)
-    assert tiny_critic()(batch, batch["future"]).shape == (B,)
+    assert tiny_critic()(batch, batch.future).shape == (B,)
 
 
 @pytest.mark.parametrize("pool_every_timestep", [False, True])
@@ -253,13 +253,13 @@ def test_social_gan_uses_valid_neighbors_only(pool_every_timestep):
     batch = batch_with_neighbor()
     noise = torch.randn(2, 2, 4)
     base = gen(batch, noise=noise)
-    moved = {k: (v.clone() if torch.is_tensor(v) else v) for k, v in batch.items()}
-    moved["neighbors"][:, 0, :, 1] = -3.0
+    moved = batch.apply(torch.clone)
+    moved.neighbors[:, 0, :, 1] = -3.0
     assert not torch.allclose(gen(moved, noise=noise), base)
-    padded = {k: (v.clone() if torch.is_tensor(v) else v) for k, v in batch.items()}
-    padded["neighbors"][:, 1:] = torch.randn_like(padded["neighbors"][:, 1:]) * 3
+    padded = batch.apply(torch.clone)
+    padded.neighbors[:, 1:] = torch.randn_like(padded.neighbors[:, 1:]) * 3
     assert torch.equal(gen(padded, noise=noise), base)
-    trimmed = {**batch, "neighbors": batch["neighbors"][:, :1], "neighbors_valid": batch["neighbors_valid"][:, :1]}
+    trimmed = replace(batch, neighbors=batch.neighbors[:, :1], neighbors_valid=batch.neighbors_valid[:, :1])
     torch.testing.assert_close(gen(trimmed, noise=noise), base)  # padding rows contribute nothing
 
 
@@ -283,9 +283,9 @@ def test_social_gan_noise_makes_samples_differ():
 def test_social_gan_critic_is_twice_differentiable():
     torch.manual_seed(0)
     critic = tiny_critic().double()
-    batch = {k: (v.double() if torch.is_tensor(v) and v.is_floating_point() else v) for k, v in random_batch(2).items()}
-    batch["future_valid"][1, 6] = False
-    traj = batch["future"].clone().requires_grad_(True)
+    batch = random_batch(2).apply(lambda v: v.double() if v.is_floating_point() else v)
+    batch.future_valid[1, 6] = False
+    traj = batch.future.clone().requires_grad_(True)
     assert torch.autograd.gradgradcheck(lambda t: critic(batch, t), (traj,))
     grad = torch.autograd.grad(critic(batch, traj).sum(), traj, create_graph=True)[0]
     penalty = ((grad.flatten(1).norm(dim=1) - 1) ** 2).mean()
@@ -297,7 +297,7 @@ def test_social_gan_critic_depends_on_trajectory():
     torch.manual_seed(0)
     critic = tiny_critic()
     batch = random_batch(2)
-    assert not torch.allclose(critic(batch, batch["future"]), critic(batch, batch["future"] * 0.5))
+    assert not torch.allclose(critic(batch, batch.future), critic(batch, batch.future * 0.5))
 
 
 # ---------------------------------------------------------------------- registry / errors
@@ -313,12 +313,9 @@ def test_registry_entries():
 def test_bad_batches_name_the_field():
     model = tiny_lstm()
     batch = random_batch(2)
-    del batch["neighbors_valid"]
-    with pytest.raises(KeyError, match="neighbors_valid"):
-        model(batch)
-    batch = random_batch(2)
-    batch["neighbors"] = batch["neighbors"][:, :, :3]
     with pytest.raises(ValueError, match="neighbors"):
-        tiny_generator()(batch)
+        model(replace(batch, neighbors=None, neighbors_valid=None))
+    with pytest.raises(ValueError, match="neighbors"):
+        replace(batch, neighbors=batch.neighbors[:, :, :3])
     with pytest.raises(ValueError, match="traj"):
         tiny_critic()(random_batch(2), torch.zeros(2, 8, 3))

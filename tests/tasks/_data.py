@@ -14,8 +14,9 @@ from lightning.pytorch.callbacks import Callback
 from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
-from tests.conftest import TINY_RASTER, random_batch
+from tests.conftest import TINY_RASTER, random_batch_dict
 
 
 class TinyGenerator(nn.Module):
@@ -28,8 +29,8 @@ class TinyGenerator(nn.Module):
             nn.Linear(HISTORY_STEPS * STATE_DIM + noise_dim, hidden), nn.Tanh(), nn.Linear(hidden, FUTURE_STEPS * 2)
         )
 
-    def forward(self, batch: dict[str, Any], num_samples: int = 1, noise: torch.Tensor | None = None) -> torch.Tensor:
-        h = batch["history"].flatten(1)
+    def forward(self, batch: Batch, num_samples: int = 1, noise: torch.Tensor | None = None) -> torch.Tensor:
+        h = batch.history.flatten(1)
         B = h.shape[0]
         if noise is None:
             noise = torch.randn(B, num_samples, self.noise_dim, dtype=h.dtype, device=h.device)
@@ -45,8 +46,8 @@ class TinyCritic(nn.Module):
         self.conv = nn.Conv2d(3, 4, kernel_size=5, stride=4)
         self.head = nn.Sequential(nn.Linear(4 + FUTURE_STEPS * 2, hidden), nn.SiLU(), nn.Linear(hidden, 1))
 
-    def forward(self, batch: dict[str, Any], traj: torch.Tensor) -> torch.Tensor:
-        scene = self.conv(batch["raster"]).mean(dim=(2, 3))
+    def forward(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
+        scene = self.conv(batch.raster).mean(dim=(2, 3))
         return self.head(torch.cat((scene, traj.flatten(1)), dim=1)).squeeze(1)
 
 
@@ -58,7 +59,7 @@ class NaNCritic(TinyCritic):
         self.nan_from_call = nan_from_call
         self.calls = 0
 
-    def forward(self, batch: dict[str, Any], traj: torch.Tensor) -> torch.Tensor:
+    def forward(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
         scores = super().forward(batch, traj)
         if self.training:
             self.calls += 1
@@ -78,7 +79,7 @@ class SampleDataset(Dataset):
     """``length`` schema-conformant samples (tiny raster), fixed by ``seed``."""
 
     def __init__(self, length: int = 12, seed: int = 0, partly_unobserved: bool = False) -> None:
-        self.batch = random_batch(batch_size=length, raster=TINY_RASTER, seed=seed)
+        self.batch = random_batch_dict(batch_size=length, raster=TINY_RASTER, seed=seed)
         for i, m in enumerate(self.batch["meta"]):
             m["timestep"] = 10 + i
             m["origin_world"] = [float(i), -float(i)]
@@ -94,12 +95,12 @@ class SampleDataset(Dataset):
         return {k: v[i] for k, v in self.batch.items()}
 
 
-def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
-    """Stack tensors, keep ``drivable``/``meta`` as lists (the datamodule's batch layout)."""
-    return {
+def collate(samples: list[dict[str, Any]]) -> Batch:
+    """Stack tensors, keep ``drivable``/``meta`` as lists: a `Batch`, as the datamodule makes."""
+    return Batch.from_dict({
         k: torch.stack([s[k] for s in samples]) if isinstance(samples[0][k], torch.Tensor) else [s[k] for s in samples]
         for k in samples[0]
-    }
+    })
 
 
 def loader(length: int = 12, batch_size: int = 2, seed: int = 0, own_generator: bool = False, **kwargs: Any) -> DataLoader:

@@ -1,0 +1,307 @@
+"""`Batch`: the one typed, validated batch every model, metric and task reads.
+
+The datamodule builds it once, in collate (`scgan_zoo.data.datamodule.collate`); a batch of your own
+is ``Batch(history=..., history_valid=..., ...)`` or `Batch.from_dict` over the collated schema keys
+(`scgan_zoo.schema`). Shapes are checked when it is made, so consumers read attributes and only
+say which optional fields they need (`Batch.require`). Everything is in the target actor's frame at
+``t_c`` (metres, seconds, radians; see `scgan_zoo.geometry`).
+
+=====================  ===============  =======================================================
+field                  shape            meaning
+=====================  ===============  =======================================================
+``history``            [B, S, 6] f32    past states x, y (m), v (m/s), a (m/s^2), heading (rad),
+                                        heading rate (rad/s); oldest first, the last row is t_c
+``history_valid``      [B, S] bool      observed flags of the history rows
+``future``             [B, T, 2] f32    ground-truth future positions (m)
+``future_valid``       [B, T] bool      observed flags of the future points
+``raster``             [B, C, H, W]     scene raster, float32 in [0, 1] (uint8 until `to_float`)
+``neighbors``          [B, N, S, 6]     the nearest other actors' histories, same layout
+``neighbors_valid``    [B, N, S] bool   their observed flags (all False = padding row)
+``raster_geometry``    RasterGeometry   the raster's pixel <-> actor-frame mapping
+``drivable``           DrivableRegions  per-actor drivable regions for the off-road metrics
+``meta``               B dicts          `scgan_zoo.schema.META_FIELDS` (ids, world pose, ...)
+=====================  ===============  =======================================================
+
+Every field but ``meta`` may be None (a training batch has no ``drivable``; a batch to predict on
+needs no ``future``). ``future_valid`` defaults to all True when ``future`` is given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from scgan_zoo.geometry import RasterGeometry
+from scgan_zoo.schema import SEGMENT_COLUMNS
+
+REGION_KEYS = ("drivable", "drivable_dist", "drivable_kink_index", "drivable_kink_segments", "drivable_segments")
+"""The flat collated keys `Batch.from_dict` gathers into `DrivableRegions`."""
+
+
+def _shape(x: Any) -> Any:
+    return tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+
+
+def _check(name: str, x: Any, want: Sequence[int | None]) -> None:
+    """Raise ``ValueError`` naming the field unless ``x`` is a tensor of shape ``want`` (None = any size)."""
+    ok = isinstance(x, Tensor) and x.ndim == len(want) and all(w is None or s == w for s, w in zip(x.shape, want, strict=True))
+    if not ok:
+        text = ", ".join("*" if w is None else str(w) for w in want)
+        raise ValueError(f"Batch.{name} must be a tensor [{text}], got {_shape(x)}")
+
+
+def _as_bool(x: Tensor | None) -> Tensor | None:
+    return x if x is None or x.dtype == torch.bool else x.bool()
+
+
+def shared_geometry(metas: Sequence[Mapping[str, Any]], key: str) -> RasterGeometry | None:
+    """The `RasterGeometry` stored under ``key`` in every sample's ``meta`` (None if in none of them).
+
+    Raises ``ValueError`` naming the sample when it is missing from some, malformed, or not the same for all.
+    """
+    dicts = [m.get(key) for m in metas]
+    if all(d is None for d in dicts):
+        return None
+    if any(d is None for d in dicts):
+        raise ValueError(f'Batch.meta: "{key}" is missing for some samples')
+    geometries = set()
+    for i, d in enumerate(dicts):
+        try:
+            geometries.add(RasterGeometry.from_dict(d))
+        except ValueError as e:
+            raise ValueError(f'Batch.meta[{i}]["{key}"]: {e}') from e
+    if len(geometries) > 1:
+        raise ValueError(
+            f'Batch.meta: samples have different "{key}" values {sorted(map(str, geometries))}; '
+            "a batch must share one geometry"
+        )
+    return geometries.pop()
+
+
+def _move(value: Any, fn: Any) -> Any:
+    return fn(value) if isinstance(value, Tensor) else value
+
+
+@dataclass(frozen=True)
+class DrivableRegions:
+    """The actors' drivable regions, as the off-road metrics read them (actor frame, metres).
+
+    Args:
+        wkb: B shapely WKB polygons (``b""`` or an empty geometry = no region): the exact reference.
+        dist: [B, Hd, Wd] signed distance to the region (< 0 inside, +inf for no region; float16 until
+            `Batch.to_float`), on ``geometry``; None for a batch that carries polygons only.
+        geometry: the field's `RasterGeometry`; None = `scgan_zoo.schema.default_drivable_field()`.
+        kink_index: int [B, Hd, Wd]: at each kink cell's top-left centre its row (>= 1) in
+            ``kink_segments``, else 0 (the cells where interpolating ``dist`` is not exact).
+        kink_segments: int [B, 1 + N, C]: rows of ``segments`` nearest to each kink cell's corners.
+        segments: float [B, S, 9]: boundary segments, columns `scgan_zoo.schema.SEGMENT_COLUMNS`.
+        The three refinement tensors come together or not at all.
+    """
+
+    wkb: list[Any]
+    dist: Tensor | None = None
+    geometry: RasterGeometry | None = None
+    kink_index: Tensor | None = None
+    kink_segments: Tensor | None = None
+    segments: Tensor | None = None
+
+    def __post_init__(self) -> None:
+        B = len(self.wkb)
+        if self.dist is not None:
+            _check("drivable.dist", self.dist, (B, None, None))
+            if self.geometry is not None and tuple(self.dist.shape[1:]) != (self.geometry.height, self.geometry.width):
+                raise ValueError(
+                    f"Batch.drivable.dist is {tuple(self.dist.shape[1:])} cells but its geometry is {self.geometry}"
+                )
+        parts = (self.kink_index, self.kink_segments, self.segments)
+        if any(p is not None for p in parts):
+            if self.dist is None or any(p is None for p in parts):
+                raise ValueError(
+                    "Batch.drivable: kink_index, kink_segments and segments come together, with dist"
+                )
+            _check("drivable.kink_index", self.kink_index, tuple(self.dist.shape))
+            _check("drivable.kink_segments", self.kink_segments, (B, None, None))
+            _check("drivable.segments", self.segments, (B, None, len(SEGMENT_COLUMNS)))
+            if self.kink_segments.shape[1] < 2 or self.segments.shape[1] < 1:
+                raise ValueError(
+                    "Batch.drivable: kink_segments needs >= 2 rows (row 0 unused) and segments >= 1, got "
+                    f"{tuple(self.kink_segments.shape)} and {tuple(self.segments.shape)}"
+                )
+
+    @property
+    def refined(self) -> bool:
+        """Whether the batch carries the kink cells and boundary segments."""
+        return self.segments is not None
+
+    def apply(self, fn: Any) -> DrivableRegions:
+        """A copy with ``fn`` applied to every tensor."""
+        return dataclasses.replace(self, **{f.name: _move(getattr(self, f.name), fn) for f in dataclasses.fields(self)})
+
+
+@dataclass(frozen=True)
+class Batch:
+    """A batch of B samples; see the module docstring for the fields, their shapes and units.
+
+    Frozen: a changed batch is a new one (``dataclasses.replace(batch, raster=...)``), checked again.
+    """
+
+    history: Tensor | None = None
+    history_valid: Tensor | None = None
+    future: Tensor | None = None
+    future_valid: Tensor | None = None
+    raster: Tensor | None = None
+    neighbors: Tensor | None = None
+    neighbors_valid: Tensor | None = None
+    raster_geometry: RasterGeometry | None = None
+    drivable: DrivableRegions | None = None
+    meta: list[dict[str, Any]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.future is not None and self.future_valid is None:
+            object.__setattr__(self, "future_valid", torch.ones(self.future.shape[:2], dtype=torch.bool, device=self.future.device))
+        for name in ("history_valid", "future_valid", "neighbors_valid"):
+            object.__setattr__(self, name, _as_bool(getattr(self, name)))
+        B = len(self)
+        if (self.history is None) != (self.history_valid is None):
+            raise ValueError("Batch: history and history_valid come together")
+        if self.history is not None:
+            _check("history", self.history, (B, None, None))
+            if self.history.shape[-1] < 2:
+                raise ValueError(f"Batch.history must be [B, S, D >= 2], got {tuple(self.history.shape)}")
+            _check("history_valid", self.history_valid, tuple(self.history.shape[:2]))
+        if self.future is not None:
+            _check("future", self.future, (B, None, 2))
+            _check("future_valid", self.future_valid, tuple(self.future.shape[:2]))
+        elif self.future_valid is not None:
+            raise ValueError("Batch: future_valid without future")
+        if self.raster is not None:
+            _check("raster", self.raster, (B, None, None, None))
+            g = self.raster_geometry
+            if g is not None and tuple(self.raster.shape[2:]) != (g.height, g.width):
+                raise ValueError(f"Batch.raster is {tuple(self.raster.shape[2:])} pixels but raster_geometry is {g}")
+        if (self.neighbors is None) != (self.neighbors_valid is None):
+            raise ValueError("Batch: neighbors and neighbors_valid come together")
+        if self.neighbors is not None:
+            _check("neighbors", self.neighbors, (B, None, None, None))
+            _check("neighbors_valid", self.neighbors_valid, tuple(self.neighbors.shape[:3]))
+            if self.history is not None and self.neighbors.shape[2:] != self.history.shape[1:]:
+                raise ValueError(
+                    f"Batch.neighbors must be [B, N, S, D] with history's S, D = {tuple(self.history.shape[1:])}, "
+                    f"got {tuple(self.neighbors.shape)}"
+                )
+        if self.drivable is not None and len(self.drivable.wkb) != B:
+            raise ValueError(f"Batch.drivable has {len(self.drivable.wkb)} regions for {B} samples")
+        if self.meta and len(self.meta) != B:
+            raise ValueError(f"Batch.meta has {len(self.meta)} entries for {B} samples")
+
+    def __len__(self) -> int:
+        """B, the number of samples."""
+        for name in ("history", "future", "raster", "neighbors"):
+            value = getattr(self, name)
+            if value is not None:
+                return int(value.shape[0])
+        if self.drivable is not None:
+            return len(self.drivable.wkb)
+        return len(self.meta)
+
+    def __getitem__(self, index: slice | Sequence[int] | Tensor) -> Batch:
+        """The sub-batch of the samples ``index`` selects (a slice or 1-D indices), e.g. ``batch[2:4]``."""
+        if isinstance(index, str):
+            raise TypeError(f"Batch fields are attributes: batch.{index}, not batch[{index!r}]")
+        if isinstance(index, int):
+            raise TypeError("Batch[i]: index with a slice (batch[i : i + 1]) to keep the batch dimension")
+        rows = list(range(len(self)))[index] if isinstance(index, slice) else torch.as_tensor(index).tolist()
+        pick = torch.as_tensor(rows, dtype=torch.long)
+
+        def select(t: Tensor) -> Tensor:
+            return t[index] if isinstance(index, slice) else t.index_select(0, pick.to(t.device))
+
+        changes = {f.name: _move(getattr(self, f.name), select) for f in dataclasses.fields(self)}
+        changes["meta"] = [self.meta[i] for i in rows] if self.meta else []
+        if self.drivable is not None:
+            d = self.drivable
+            changes["drivable"] = dataclasses.replace(
+                d, wkb=[d.wkb[i] for i in rows],
+                **{f.name: _move(getattr(d, f.name), select) for f in dataclasses.fields(d) if f.name != "wkb"},
+            )
+        return dataclasses.replace(self, **changes)
+
+    def require(self, *names: str, by: str) -> Any:
+        """The named fields (one value for one name); ``ValueError`` naming ``by`` if one is None."""
+        values = [getattr(self, n) for n in names]
+        missing = [n for n, v in zip(names, values, strict=True) if v is None]
+        if missing:
+            raise ValueError(f"{by} reads Batch.{', Batch.'.join(missing)}, which this batch does not have")
+        return values[0] if len(values) == 1 else tuple(values)
+
+    @property
+    def device(self) -> torch.device:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, Tensor):
+                return value.device
+        return torch.device("cpu")
+
+    def apply(self, fn: Any) -> Batch:
+        """A copy with ``fn`` applied to every tensor (the drivable data's included)."""
+        changes = {f.name: _move(getattr(self, f.name), fn) for f in dataclasses.fields(self)}
+        if self.drivable is not None:
+            changes["drivable"] = self.drivable.apply(fn)
+        return dataclasses.replace(self, **changes)
+
+    def to(self, device: torch.device | str, non_blocking: bool = False) -> Batch:
+        """A copy on ``device`` (what Lightning calls to move a batch)."""
+        return self.apply(lambda t: t.to(device, non_blocking=non_blocking))
+
+    def pin_memory(self) -> Batch:
+        return self.apply(lambda t: t.pin_memory())
+
+    def to_float(self) -> Batch:
+        """uint8 raster -> float32 in [0, 1]; float16 distance field -> float32 (no copy when already so)."""
+        changes: dict[str, Any] = {}
+        if self.raster is not None and self.raster.dtype == torch.uint8:
+            changes["raster"] = self.raster.float().div_(255.0)
+        d = self.drivable
+        if d is not None and d.dist is not None and d.dist.dtype != torch.float32:
+            changes["drivable"] = dataclasses.replace(d, dist=d.dist.float())
+        return dataclasses.replace(self, **changes) if changes else self
+
+    def to_dict(self) -> dict[str, Any]:
+        """The collated schema keys (the inverse of `from_dict`; None fields are left out)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+               if f.name not in ("drivable", "raster_geometry") and getattr(self, f.name) is not None}
+        if self.drivable is not None:
+            d = self.drivable
+            regions = dict(zip(REGION_KEYS, (d.wkb, d.dist, d.kink_index, d.kink_segments, d.segments), strict=True))
+            out.update({k: v for k, v in regions.items() if v is not None})
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Batch:
+        """A batch from the collated schema keys (`scgan_zoo.schema`): tensors, ``drivable`` (a list of
+        WKB), the ``drivable_*`` arrays and ``meta``; the geometries are read from ``meta``."""
+        fields = {f.name for f in dataclasses.fields(cls)} - {"drivable", "raster_geometry"}
+        unknown = sorted(set(data) - fields - set(REGION_KEYS))
+        if unknown:
+            raise KeyError(f"Batch.from_dict: unknown keys {unknown} (known: {sorted(fields | set(REGION_KEYS))})")
+        meta = list(data.get("meta") or [])
+        kwargs: dict[str, Any] = {k: data[k] for k in fields if k in data}
+        kwargs["meta"] = meta
+        kwargs["raster_geometry"] = shared_geometry(meta, "raster_geometry")
+        if any(k in data for k in REGION_KEYS):
+            if "drivable" not in data:
+                raise KeyError("Batch.from_dict: drivable_* arrays without the drivable polygons (key 'drivable')")
+            kwargs["drivable"] = DrivableRegions(
+                wkb=list(data["drivable"]),
+                dist=data.get("drivable_dist"),
+                geometry=shared_geometry(meta, "drivable_dist_geometry"),
+                kink_index=data.get("drivable_kink_index"),
+                kink_segments=data.get("drivable_kink_segments"),
+                segments=data.get("drivable_segments"),
+            )
+        return cls(**kwargs)

@@ -1,0 +1,140 @@
+"""`Batch`: validation naming the field, conversions, slicing and what Lightning does with it."""
+
+from __future__ import annotations
+
+import dataclasses
+import pickle
+
+import pytest
+import torch
+from lightning.fabric.utilities.apply_func import move_data_to_device
+
+from scgan_zoo.batch import Batch, DrivableRegions, shared_geometry
+from tests.conftest import TINY_FIELD, TINY_RASTER, random_batch, random_batch_dict
+
+
+def test_from_dict_reads_the_geometries_and_groups_the_drivable_data() -> None:
+    batch = random_batch(3)
+    assert len(batch) == 3 and batch.raster_geometry == TINY_RASTER
+    d = batch.drivable
+    assert d.geometry == TINY_FIELD and d.refined and len(d.wkb) == 3
+    assert d.dist.shape == (3, TINY_FIELD.height, TINY_FIELD.width)
+    flat = random_batch_dict(3)
+    back = batch.to_dict()
+    assert set(back) == set(flat)
+    for k, v in flat.items():
+        assert torch.equal(back[k], v) if torch.is_tensor(v) else back[k] == v, k
+
+
+def test_future_valid_defaults_to_observed_and_masks_become_bool() -> None:
+    b = Batch(future=torch.zeros(2, 8, 2), history=torch.zeros(2, 5, 6), history_valid=torch.ones(2, 5, dtype=torch.uint8))
+    assert b.future_valid.dtype == torch.bool and bool(b.future_valid.all())
+    assert b.history_valid.dtype == torch.bool
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"history": torch.zeros(3, 5)}, r"Batch.history must be a tensor \[3, \*, \*\]"),
+        ({"history_valid": torch.ones(3, 4, dtype=torch.bool)}, r"Batch.history_valid must be a tensor \[3, 5\]"),
+        ({"future": torch.zeros(3, 8, 3)}, r"Batch.future must be a tensor \[3, \*, 2\]"),
+        ({"future_valid": torch.ones(3, 7, dtype=torch.bool)}, r"Batch.future_valid must be a tensor \[3, 8\]"),
+        ({"raster": torch.zeros(2, 3, 32, 32)}, r"Batch.raster must be a tensor \[3, \*, \*, \*\]"),
+        ({"raster": torch.zeros(3, 3, 16, 32)}, r"Batch.raster is \(16, 32\) pixels but raster_geometry"),
+        ({"neighbors": torch.zeros(3, 3, 4, 6)}, r"Batch.neighbors_valid must be a tensor \[3, 3, 4\]"),
+        ({"neighbors_valid": None}, "neighbors and neighbors_valid come together"),
+        ({"history_valid": None}, "history and history_valid come together"),
+        ({"meta": [{}]}, r"Batch.meta has 1 entries for 3 samples"),
+        ({"drivable": DrivableRegions([b""])}, r"Batch.drivable has 1 regions for 3 samples"),
+    ],
+)
+def test_bad_fields_are_named(change: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        dataclasses.replace(random_batch(3), **change)
+
+
+def test_neighbors_must_share_the_history_layout() -> None:
+    batch = random_batch(2)
+    with pytest.raises(ValueError, match="history's S, D"):
+        dataclasses.replace(batch, neighbors=batch.neighbors[..., :3])
+
+
+def test_drivable_regions_checks() -> None:
+    dist = torch.zeros(2, TINY_FIELD.height, TINY_FIELD.width)
+    with pytest.raises(ValueError, match="Batch.drivable.dist must be a tensor"):
+        DrivableRegions([b""] * 3, dist)
+    with pytest.raises(ValueError, match="cells but its geometry"):
+        DrivableRegions([b""] * 2, dist[:, :-1], TINY_FIELD)
+    with pytest.raises(ValueError, match="come together"):
+        DrivableRegions([b""] * 2, dist, TINY_FIELD, kink_index=torch.zeros(2, 30, 20, dtype=torch.int16))
+    d = random_batch(2).drivable
+    with pytest.raises(ValueError, match=r"Batch.drivable.segments must be a tensor \[2, \*, 9\]"):
+        dataclasses.replace(d, segments=d.segments[..., :8])
+
+
+def test_geometries_in_meta_must_agree() -> None:
+    metas = [{"g": TINY_FIELD.to_dict()}, {"g": TINY_FIELD.scaled(0.5).to_dict()}]
+    with pytest.raises(ValueError, match="share one geometry"):
+        shared_geometry(metas, "g")
+    with pytest.raises(ValueError, match=r'Batch.meta\[1\]\["g"\]'):
+        shared_geometry([{"g": TINY_FIELD.to_dict()}, {"g": {}}], "g")
+    with pytest.raises(ValueError, match='"g" is missing for some samples'):
+        shared_geometry([{"g": TINY_FIELD.to_dict()}, {}], "g")
+    assert shared_geometry([{}, {}], "g") is None
+
+
+def test_require_names_the_reader_and_the_missing_fields() -> None:
+    batch = Batch(future=torch.zeros(2, 8, 2))
+    assert batch.require("future", by="x") is batch.future
+    with pytest.raises(ValueError, match=r"MyModel reads Batch.history, Batch.raster"):
+        batch.require("history", "raster", "future", by="MyModel")
+
+
+def test_frozen_and_dict_style_access_is_refused_with_a_hint() -> None:
+    batch = random_batch(2)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        batch.future = None
+    with pytest.raises(TypeError, match=r"batch.future, not batch\['future'\]"):
+        batch["future"]
+    with pytest.raises(TypeError, match="slice"):
+        batch[0]
+
+
+def test_slicing_selects_samples_everywhere() -> None:
+    batch = random_batch(4)
+    for index, rows in ((slice(1, 3), [1, 2]), ([3, 0], [3, 0]), (torch.tensor([2]), [2])):
+        sub = batch[index]
+        assert len(sub) == len(rows)
+        assert torch.equal(sub.history, batch.history[rows]) and torch.equal(sub.raster, batch.raster[rows])
+        assert torch.equal(sub.drivable.dist, batch.drivable.dist[rows])
+        assert [m["actor_id"] for m in sub.meta] == [batch.meta[i]["actor_id"] for i in rows]
+        assert sub.drivable.wkb == [batch.drivable.wkb[i] for i in rows]
+        assert sub.raster_geometry == batch.raster_geometry and sub.drivable.geometry == batch.drivable.geometry
+
+
+def test_to_float_converts_the_loader_dtypes_once() -> None:
+    flat = random_batch_dict(2)
+    flat["raster"] = (flat["raster"] * 255).to(torch.uint8)
+    flat["drivable_dist"] = flat["drivable_dist"].half()
+    batch = Batch.from_dict(flat)
+    f = batch.to_float()
+    assert f.raster.dtype == torch.float32 and torch.equal(f.raster * 255, batch.raster.float())
+    assert f.drivable.dist.dtype == torch.float32 and f.drivable.kink_index.dtype == torch.int16
+    assert f.to_float() is f
+
+
+def test_lightning_moves_it_and_it_pickles() -> None:
+    # Lightning moves a batch with its .to(); dataloader workers send it pickled.
+    batch = random_batch(2)
+    moved = move_data_to_device(batch, torch.device("cpu"))
+    assert isinstance(moved, Batch) and torch.equal(moved.future, batch.future)
+    again = pickle.loads(pickle.dumps(batch))
+    assert torch.equal(again.drivable.segments, batch.drivable.segments) and again.meta == batch.meta
+    assert moved.device == torch.device("cpu")
+
+
+def test_unknown_keys_are_refused() -> None:
+    with pytest.raises(KeyError, match="unknown keys"):
+        Batch.from_dict({"future": torch.zeros(1, 8, 2), "futures": torch.zeros(1, 8, 2)})
+    with pytest.raises(KeyError, match="without the drivable polygons"):
+        Batch.from_dict({"future": torch.zeros(1, 8, 2), "drivable_dist": torch.zeros(1, 3, 3)})
