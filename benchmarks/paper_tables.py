@@ -489,7 +489,9 @@ def export_best(model: str, opts: argparse.Namespace, out: Path, tag: str) -> di
     from scgan_zoo.zoo import WEIGHTS_DIR, export_checkpoint
 
     runs = [json.loads(f.read_text()) for f in sorted((out / "runs").glob(f"{model}.seed*.json"))]
-    runs = [r for r in runs if r.get("checkpoint") and math.isfinite(r["val_metrics"].get(opts.select_metric, math.nan))]
+    # runs whose checkpoint is gone (another machine's work dir) cannot be exported
+    runs = [r for r in runs if r.get("checkpoint") and Path(r["checkpoint"]).is_file()
+            and math.isfinite(r["val_metrics"].get(opts.select_metric, math.nan))]
     if not runs:
         raise SystemExit(f"--export-best {model}: no finished, trained run with a finite validation "
                          f"{opts.select_metric} under {out / 'runs'}")

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from scgan_zoo import zoo
+from scgan_zoo.models import create_model
 from scgan_zoo.tasks import TrajectoryGAN
 from tests.conftest import TINY_RASTER, random_batch
 
@@ -65,6 +66,33 @@ def test_shipped_checkpoints_load_and_match_their_card(name):
     with torch.no_grad():
         assert task(batch, num_samples=20).shape == (2, 20, 8, 2)
     assert cfg.generator_steps > 0 and cfg.metrics
+
+
+@pytest.mark.parametrize("name", zoo.list_pretrained())
+def test_create_model_with_pretrained_gives_the_checkpoints_network(name):
+    model, tag = name.split(".", 1)
+    net = create_model(model, pretrained=tag)
+    assert not net.training
+    reference = zoo.load_pretrained(name).model.state_dict()
+    assert net.state_dict().keys() == reference.keys()
+    assert all(torch.equal(v, reference[k]) for k, v in net.state_dict().items())
+    again = create_model(name, pretrained=True)
+    assert all(torch.equal(v, reference[k]) for k, v in again.state_dict().items())
+
+
+def test_create_model_pretrained_errors():
+    name = zoo.list_pretrained()[0]
+    model, tag = name.split(".", 1)
+    with pytest.raises(ValueError, match="pass pretrained=True"):
+        create_model(name)
+    with pytest.raises(ValueError, match="give the tag once"):
+        create_model(name, pretrained=tag)
+    with pytest.raises(ValueError, match="needs a '<model>.<tag>' name"):
+        create_model(model, pretrained=True)
+    with pytest.raises(ValueError, match="the architecture is the checkpoint's"):
+        create_model(model, pretrained=tag, noise_dim=3)
+    with pytest.raises(ValueError, match="unknown pretrained checkpoint"):
+        create_model(model, pretrained="no_such_tag")
 
 
 def test_names_in_the_docs_are_registered():

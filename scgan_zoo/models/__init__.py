@@ -8,7 +8,7 @@ from scgan_zoo.models.critics import SceneCompliantCritic, TrajectoryCritic
 from scgan_zoo.models.gan import SCGAN, BaselineGAN, GANModel
 from scgan_zoo.models.generator import TrajectoryGenerator
 from scgan_zoo.models.rasterizer import TrajectoryRasterizer
-from scgan_zoo.models.registry import create_model, is_model, list_models, register_model
+from scgan_zoo.models.registry import create_model, is_model, list_models, list_pretrained, register_model
 from scgan_zoo.models.social import SocialGAN, SocialGANCritic, SocialGANGenerator, SocialLSTM
 
 __all__ = [
@@ -27,5 +27,6 @@ __all__ = [
     "create_model",
     "is_model",
     "list_models",
+    "list_pretrained",
     "register_model",
 ]

@@ -27,11 +27,12 @@ from typing import Any, Literal
 import torch
 from torch import nn
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.models.backbones import Norm2d
 from scgan_zoo.models.critics import SceneCompliantCritic, TrajectoryCritic
 from scgan_zoo.models.generator import NoiseInjection, OutputKind, TrajectoryGenerator
-from scgan_zoo.models.registry import register_model
+from scgan_zoo.models.registry import PretrainedCfg, register_model, register_pretrained
 
 BaselineCriticType = Literal["no_scene", "concat_scene", "lstm_no_scene", "lstm_concat_scene"]
 
@@ -56,11 +57,11 @@ class GANModel(nn.Module):
     def future_steps(self) -> int:
         return self.generator.future_steps
 
-    def forward(self, batch: dict[str, Any], num_samples: int = 1, noise: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, batch: Batch, num_samples: int = 1, noise: torch.Tensor | None = None) -> torch.Tensor:
         """``[B, K, T, 2]`` trajectories from the generator (see `TrajectoryGenerator.forward`)."""
         return self.generator(batch, num_samples=num_samples, noise=noise)
 
-    def sample(self, batch: dict[str, Any], num_samples: int = 1) -> torch.Tensor:
+    def sample(self, batch: Batch, num_samples: int = 1) -> torch.Tensor:
         return self.generator(batch, num_samples=num_samples)
 
 
@@ -226,6 +227,31 @@ class BaselineGAN(GANModel):
 def scgan(**kwargs: Any) -> SCGAN:
     """SC-GAN (paper): per-step occupancy grids + scene + states, DCGAN critic."""
     return SCGAN(**kwargs)
+
+
+# Its pretrained checkpoints, with the metrics measured with each file (see the model card,
+# scgan_zoo/models/README.md, for how each was trained).
+register_pretrained(PretrainedCfg(
+    name="scgan.quickstart_l2_synth",
+    file="scgan.quickstart_l2_synth.ckpt",
+    sha256="dfcf54ac8fd357c920350f57c7ee0f5af36a91dcbec22bbef7d470c2d76b07e3",
+    task="scgan_zoo.tasks.TrajectoryGAN",
+    trained_on="the built-in synthetic world as configs/quickstart.yaml writes it (36 scenes, seed 0; "
+               "64 x 64 raster at 1 m/px), 2-core CPU, one thread",
+    config="configs/quickstart.yaml with --trainer.max_steps 450 --data.num_workers 0",
+    generator_steps=450,
+    # test split (4 scenes, 435 samples), 20 samples per actor, measured with this file
+    # (`python -m scgan_zoo test --config configs/quickstart.yaml --ckpt_path <file> --data.num_workers 0`)
+    metrics={
+        "l2_mean3_avg": 1.827, "l2_mean3_final": 4.510, "ord_mean3_avg": 0.077, "ord_mean3_final": 0.311,
+        "orfp_mean3_avg": 5.90, "orfp_mean3_final": 18.70, "l2_min3_avg": 1.406, "l2_min3_final": 3.371,
+        "l2_min20_avg": 1.071, "l2_min20_final": 2.419, "spread20_final": 1.583, "min20_over_mean3": 0.586,
+    },
+    notes="A small SC-GAN-l2 (variety loss 10, K 3) for trying the API on CPU, not a paper-size model: "
+          "it expects the quickstart's 64 x 64 rasters at 1 m/px. Trained with the zoo's defaults that are not "
+          "in the paper (input scales, full-map critic head, constant-velocity residual output, noise at every "
+          "decoder layer; see the model card).",
+))
 
 
 @register_model

@@ -3,17 +3,29 @@
 A model file defines its ``nn.Module`` classes, then one small function per zoo name decorated with
 `register_model`, which returns an instance with that entry's defaults (keyword arguments
 override them). ``configs/models/<name>.yaml`` instantiates the same class with the same arguments,
-so ``create_model(name)`` and the config agree (a test checks it). Pretrained checkpoints are
-described per name in `scgan_zoo.zoo`.
+so ``create_model(name)`` and the config agree (a test checks it).
+
+Pretrained checkpoints are declared next to their model with `register_pretrained` (a `PretrainedCfg`
+named ``<model>.<tag>``); ``create_model("scgan", pretrained="<tag>")`` (or
+``create_model("scgan.<tag>", pretrained=True)``) builds the network the checkpoint was trained with
+and loads its weights, verified by SHA-256. `scgan_zoo.zoo.load_pretrained` loads the whole task.
 """
 
 from __future__ import annotations
 
 import fnmatch
+import hashlib
+import importlib
+import os
 from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
+import torch
 from torch import nn
+
+WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 
 _MODEL_FNS: dict[str, Callable[..., nn.Module]] = {}
 _MODEL_MODULES: dict[str, str] = {}
@@ -38,10 +50,108 @@ def is_model(name: str) -> bool:
     return name in _MODEL_FNS
 
 
-def create_model(name: str, **kwargs: Any) -> nn.Module:
-    """Build the zoo model ``name`` with its registered defaults, overridden by ``kwargs``."""
+def create_model(name: str, pretrained: bool | str = False, **kwargs: Any) -> nn.Module:
+    """Build the zoo model ``name`` with its registered defaults, overridden by ``kwargs``.
+
+    ``pretrained``: a tag (``create_model("scgan", pretrained="quickstart_l2_synth")``), or True with a
+    ``"<model>.<tag>"`` name: the network is built as the checkpoint was trained (its saved arguments; no
+    ``kwargs``) and gets its weights, verified by SHA-256, in eval mode.
+    """
+    model, _, tag = name.partition(".")
+    if pretrained is True:
+        if not tag:
+            raise ValueError(f"create_model({name!r}, pretrained=True) needs a '<model>.<tag>' name; "
+                             f"available: {', '.join(list_pretrained(model)) or 'none'}")
+    elif pretrained:
+        if tag:
+            raise ValueError(f"create_model({name!r}, pretrained={pretrained!r}): give the tag once")
+        tag = str(pretrained)
+    elif tag:
+        raise ValueError(f"create_model({name!r}): a '<model>.<tag>' name is a pretrained checkpoint; "
+                         "pass pretrained=True")
     try:
-        fn = _MODEL_FNS[name]
+        fn = _MODEL_FNS[model]
     except KeyError:
-        raise ValueError(f"unknown model {name!r}; registered models: {', '.join(list_models())}") from None
-    return fn(**kwargs)
+        raise ValueError(f"unknown model {model!r}; registered models: {', '.join(list_models())}") from None
+    if not pretrained:
+        return fn(**kwargs)
+    if kwargs:
+        raise ValueError(f"create_model({name!r}, pretrained=...): the architecture is the checkpoint's; "
+                         f"drop {sorted(kwargs)}")
+    return _load_weights(pretrained_cfg(f"{model}.{tag}"))
+
+
+# ------------------------------------------------------------------------------ pretrained checkpoints
+@dataclass(frozen=True)
+class PretrainedCfg:
+    """One pretrained checkpoint of a registered model: what it was trained on, for how long, and the test
+    metrics measured with this file, so a user knows what the weights are (and are not) good for."""
+
+    name: str  # "<registered model>.<tag>"
+    file: str  # file name under the weights folder
+    sha256: str
+    task: str  # LightningModule class that loads the whole checkpoint (`scgan_zoo.zoo.load_pretrained`)
+    trained_on: str
+    config: str
+    generator_steps: int
+    metrics: dict[str, float] = field(default_factory=dict)  # test split, measured with this file
+    notes: str = ""
+
+
+PRETRAINED: dict[str, PretrainedCfg] = {}
+
+
+def register_pretrained(cfg: PretrainedCfg) -> PretrainedCfg:
+    """Declare a checkpoint of a registered model (call it next to the model's `register_model`)."""
+    model = cfg.name.split(".", 1)[0]
+    if not is_model(model):
+        raise ValueError(f"pretrained {cfg.name!r}: {model!r} is not a registered model")
+    PRETRAINED[cfg.name] = cfg
+    return cfg
+
+
+def list_pretrained(model: str | None = None) -> list[str]:
+    """Names of the pretrained checkpoints, optionally of one registered model."""
+    return sorted(n for n in PRETRAINED if model is None or n.split(".", 1)[0] == model)
+
+
+def pretrained_cfg(name: str) -> PretrainedCfg:
+    try:
+        return PRETRAINED[name]
+    except KeyError:
+        raise ValueError(f"unknown pretrained checkpoint {name!r}; available: {', '.join(list_pretrained())}") from None
+
+
+def sha256_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def weights_path(cfg: PretrainedCfg) -> Path:
+    """The verified file of ``cfg``: ``$SCGAN_ZOO_WEIGHTS`` first, then the package's weights folder."""
+    for folder in (os.environ.get("SCGAN_ZOO_WEIGHTS"), WEIGHTS_DIR):
+        if folder and (Path(folder) / cfg.file).is_file():
+            path = Path(folder) / cfg.file
+            digest = sha256_of(path)
+            if digest != cfg.sha256:
+                raise ValueError(f"{path}: SHA-256 {digest} does not match the zoo entry {cfg.name!r} ({cfg.sha256}); "
+                                 "the file is corrupt or not the published one")
+            return path
+    raise FileNotFoundError(f"pretrained {cfg.name!r}: {cfg.file} not found in $SCGAN_ZOO_WEIGHTS or {WEIGHTS_DIR}")
+
+
+def _load_weights(cfg: PretrainedCfg) -> nn.Module:
+    """The network of a task checkpoint (its ``model`` hyperparameter) with the checkpoint's weights."""
+    data = torch.load(weights_path(cfg), map_location="cpu", weights_only=False)
+    spec = data["hyper_parameters"]["model"]
+    if isinstance(spec, str):
+        net = create_model(spec, **(data["hyper_parameters"].get("model_kwargs") or {}))
+    else:
+        module, cls = spec["class_path"].rsplit(".", 1)
+        net = getattr(importlib.import_module(module), cls)(**spec.get("init_args", {}))
+    prefix = "model."
+    net.load_state_dict({k[len(prefix):]: v for k, v in data["state_dict"].items() if k.startswith(prefix)})
+    return net.eval()
