@@ -346,43 +346,9 @@ def read_tracks(path: Path) -> tuple[ScenarioTracks, TracksReport]:
         )
     T = int(timestep.max()) + 1
 
-    cell = track * T + timestep
-    cells, counts = np.unique(cell, return_counts=True)
-    if (counts > 1).any():
-        dup = cells[np.argmax(counts > 1)]
-        raise ScenarioError(
-            path, f"duplicate rows for (track_id={ids[dup // T]!r}, timestep={dup % T})", "track_id, timestep"
-        )
-    for name in _FLOAT_COLUMNS:
-        bad = ~np.isfinite(cols[name])
-        if bad.any():
-            r = int(np.argmax(bad))
-            raise ScenarioError(
-                path,
-                f"non-finite value {cols[name][r]} at track {ids[track[r]]!r}, timestep {timestep[r]}",
-                name,
-            )
-
-    valid = np.zeros((N, T), dtype=bool)
-    valid[track, timestep] = True
-    grid = {}
-    for name in _FLOAT_COLUMNS:
-        g = np.zeros((N, T), dtype=np.float64)
-        g[track, timestep] = cols[name]
-        grid[name] = g
-
-    xy = np.stack([grid["position_x"], grid["position_y"]], axis=-1)
-    vel = np.stack([grid["velocity_x"], grid["velocity_y"]], axis=-1)
-    states = np.stack([states_from_velocities(xy[n], vel[n], grid["heading"][n], valid[n]) for n in range(N)])
-
-    object_types: list[str] = []
-    unknown: Counter[str] = Counter()
-    for raw in cols["object_type"].take(pa.array(first_row)).to_pylist():
-        name = str(raw).strip().lower()
-        if name not in OBJECT_TYPES:
-            unknown[str(raw)] += 1
-            name = "unknown"
-        object_types.append(name)
+    _check_rows(path, cols, ids, track, T)
+    states, valid = _grid_states(cols, track, N, T)
+    object_types, unknown = _object_types(cols["object_type"], first_row)
     sizes = np.array([DEFAULT_SIZES[t] for t in object_types], dtype=np.float64).reshape(N, 2)
     categories = cols["object_category"][first_row].astype(np.int64)
 
@@ -401,6 +367,56 @@ def read_tracks(path: Path) -> tuple[ScenarioTracks, TracksReport]:
     )
     timestamps = np.arange(T, dtype=np.float64) * DT
     return ScenarioTracks(tracks, timestamps, scenario["city"], focal, scenario["scenario_id"]), report
+
+
+def _check_rows(path: Path, cols: dict[str, Any], ids: list[str], track: np.ndarray, T: int) -> None:
+    """``ScenarioError`` naming the field for duplicate (track, timestep) rows and non-finite values."""
+    timestep = cols["timestep"]
+    cell = track * T + timestep
+    cells, counts = np.unique(cell, return_counts=True)
+    if (counts > 1).any():
+        dup = cells[np.argmax(counts > 1)]
+        raise ScenarioError(
+            path, f"duplicate rows for (track_id={ids[dup // T]!r}, timestep={dup % T})", "track_id, timestep"
+        )
+    for name in _FLOAT_COLUMNS:
+        bad = ~np.isfinite(cols[name])
+        if bad.any():
+            r = int(np.argmax(bad))
+            raise ScenarioError(
+                path,
+                f"non-finite value {cols[name][r]} at track {ids[track[r]]!r}, timestep {timestep[r]}",
+                name,
+            )
+
+
+def _grid_states(cols: dict[str, Any], track: np.ndarray, N: int, T: int) -> tuple[np.ndarray, np.ndarray]:
+    """The rows on the [N, T] grid: ``states`` [N, T, 6] (`states_from_velocities`) and ``valid`` [N, T]."""
+    timestep = cols["timestep"]
+    valid = np.zeros((N, T), dtype=bool)
+    valid[track, timestep] = True
+    grid = {}
+    for name in _FLOAT_COLUMNS:
+        g = np.zeros((N, T), dtype=np.float64)
+        g[track, timestep] = cols[name]
+        grid[name] = g
+    xy = np.stack([grid["position_x"], grid["position_y"]], axis=-1)
+    vel = np.stack([grid["velocity_x"], grid["velocity_y"]], axis=-1)
+    states = np.stack([states_from_velocities(xy[n], vel[n], grid["heading"][n], valid[n]) for n in range(N)])
+    return states, valid
+
+
+def _object_types(column: Any, first_row: np.ndarray) -> tuple[list[str], Counter[str]]:
+    """Each track's object type (from its first row; unrecognised ones become ``"unknown"``, counted)."""
+    object_types: list[str] = []
+    unknown: Counter[str] = Counter()
+    for raw in column.take(pa.array(first_row)).to_pylist():
+        name = str(raw).strip().lower()
+        if name not in OBJECT_TYPES:
+            unknown[str(raw)] += 1
+            name = "unknown"
+        object_types.append(name)
+    return object_types, unknown
 
 
 def states_from_velocities(

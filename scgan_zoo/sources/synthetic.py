@@ -74,6 +74,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 from itertools import product
+from typing import Any
 
 import numpy as np
 
@@ -460,11 +461,28 @@ def _bezier(p0: np.ndarray, d0: np.ndarray, p1: np.ndarray, d1: np.ndarray) -> n
 
 
 def _build_layout(rng: np.random.Generator, cfg: SyntheticWorldConfig) -> _Layout:
+    """A random 4-way or T intersection: arms, straight lane segments, turn lanes and connectors, areas."""
     is_t = bool(rng.random() < cfg.t_intersection_probability)
     missing = int(rng.integers(4)) if is_t else -1
     width = float(rng.uniform(*cfg.lane_width))
     margin = float(rng.uniform(*cfg.corner_margin))
     speed_limit = float(rng.uniform(*cfg.speed_limit))
+    arms = _draw_arms(rng, cfg, missing)
+    half = max(max(a.n_in, a.n_out) for a in arms.values()) * width + margin
+    lanes: dict[int, LaneSegment] = {}
+    lengths: dict[int, float] = {}
+    _add_straight_lanes(arms, half, width, lanes, lengths)
+    turns = _add_connectors(rng, arms, half, width, lanes, lengths)
+    drivable, crosswalks = _areas(arms, half, width)
+    return _Layout(
+        kind="T" if is_t else "4-way", width=width, half=half, speed_limit=speed_limit, arms=arms, lanes=lanes,
+        lane_lengths=lengths, **turns, drivable=drivable, crosswalks=crosswalks,
+    )
+
+
+def _draw_arms(rng: np.random.Generator, cfg: SyntheticWorldConfig, missing: int) -> dict[int, _Arm]:
+    """The four arms' lane counts, lengths, segment breaks, stop signs and crosswalks (arm ``missing``, of a T,
+    is drawn too, to keep the random stream, and dropped)."""
     lo, hi = cfg.lanes_per_approach
     arms: dict[int, _Arm] = {}
     for k in range(4):
@@ -485,11 +503,13 @@ def _build_layout(rng: np.random.Generator, cfg: SyntheticWorldConfig) -> _Layou
         u = np.array([math.cos(ang), math.sin(ang)])
         arms[k] = _Arm(k, u, np.array([-u[1], u[0]]), n_in, n_out, length, np.array(cuts + [length]), stop,
                        (0.5, 0.5 + cw_width) if has_cw else None)
-    half = max(max(a.n_in, a.n_out) for a in arms.values()) * width + margin
-    lanes: dict[int, LaneSegment] = {}
-    lengths: dict[int, float] = {}
+    return arms
 
-    # Straight segments, neighbours, chains.
+
+def _add_straight_lanes(
+    arms: dict[int, _Arm], half: float, width: float, lanes: dict[int, LaneSegment], lengths: dict[int, float]
+) -> None:
+    """The arms' straight lane segments with their neighbours and successor chains (into ``lanes``)."""
     for arm in arms.values():
         s = half + arm.breaks
         in_ids = [[_new_lane(lanes, lengths, _line(arm.point(s[c + 1], (i + 0.5) * width),
@@ -512,7 +532,13 @@ def _build_layout(rng: np.random.Generator, cfg: SyntheticWorldConfig) -> _Layou
                 lanes[a].successors.append(b)
                 lanes[b].predecessors.append(a)
 
-    # Turn-lane assignment and connectors.
+
+def _add_connectors(
+    rng: np.random.Generator, arms: dict[int, _Arm], half: float, width: float, lanes: dict[int, LaneSegment],
+    lengths: dict[int, float],
+) -> dict[str, Any]:
+    """Turn-lane assignment per approach and the connector lanes across the box (into ``lanes``); returns
+    the `_Layout` fields that describe them."""
     connectors: dict[tuple[int, int, str], int] = {}
     connector_exit: dict[int, tuple[int, int]] = {}
     lane_maneuvers: dict[int, frozenset[str]] = {}
@@ -549,7 +575,12 @@ def _build_layout(rng: np.random.Generator, cfg: SyntheticWorldConfig) -> _Layou
             if arm.stop_sign:
                 stop_sign_lanes.add(chain[-1])
 
-    # Drivable areas and crosswalks.
+    return {"connectors": connectors, "connector_exit": connector_exit, "lane_maneuvers": lane_maneuvers,
+            "connector_turns": connector_turns, "stop_sign_lanes": stop_sign_lanes}
+
+
+def _areas(arms: dict[int, _Arm], half: float, width: float) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The drivable areas (the box and each arm's road) and the crosswalks, as polygons."""
     box = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
     drivable = [box]
     crosswalks = []
@@ -560,11 +591,7 @@ def _build_layout(rng: np.random.Generator, cfg: SyntheticWorldConfig) -> _Layou
         if arm.crosswalk is not None:
             c0, c1 = half + arm.crosswalk[0], half + arm.crosswalk[1]
             crosswalks.append(arm.point(np.array([c0, c1, c1, c0]), np.array([lat_lo, lat_lo, lat_hi, lat_hi])))
-    return _Layout(
-        kind="T" if is_t else "4-way", width=width, half=half, speed_limit=speed_limit, arms=arms, lanes=lanes,
-        lane_lengths=lengths, connectors=connectors, connector_exit=connector_exit, lane_maneuvers=lane_maneuvers,
-        connector_turns=connector_turns, stop_sign_lanes=stop_sign_lanes, drivable=drivable, crosswalks=crosswalks,
-    )
+    return drivable, crosswalks
 
 
 # ---------------------------------------------------------------------------------------------- traffic
@@ -739,15 +766,151 @@ class _Sim:
 def _simulate(agents: list[_Agent], layout: _Layout, T: int) -> _Sim:
     """Vectorised IDM along each agent's route; see the module docstring."""
     N = len(agents)
-    s_hist, v_hist, a_hist = np.zeros((N, T)), np.zeros((N, T)), np.zeros((N, T))
-    valid = np.zeros((N, T), dtype=bool)
+    sim = _Sim(np.zeros((N, T)), np.zeros((N, T)), np.zeros((N, T)), np.zeros((N, T), dtype=bool))
     if N == 0:
-        return _Sim(s_hist, v_hist, a_hist, valid)
-    col = {lid: c for c, lid in enumerate(layout.lanes)}
-    offset = np.full((N, len(col)), np.nan)  # route arc length where each lane starts, per agent
-    # Connectors that leave the same approach lane (diverge) or enter the same exit lane (merge) as
-    # an agent's own connector also hold leaders: a car just ahead on a diverging connector is still
-    # in the way for a few metres, and merging cars queue by their distance to the merge point.
+        return sim
+    traffic = _Traffic(agents, layout)
+    for t in range(T):
+        if traffic.waiting.any():
+            traffic.enter(t)
+        sim.valid[:, t] = traffic.active
+        sim.s[:, t] = traffic.s
+        sim.v[:, t] = traffic.v
+        sim.a[:, t] = traffic.step()
+    return sim
+
+
+class _Traffic:
+    """The state of the simulation (one row per agent) and its two steps: `enter` (agents whose entry
+    time has come join where they fit) and `step` (one IDM update of the active agents)."""
+
+    def __init__(self, agents: list[_Agent], layout: _Layout) -> None:
+        N = len(agents)
+        col = {lid: c for c, lid in enumerate(layout.lanes)}
+        self.offset, self.diverging = _route_offsets(agents, layout, col)
+        sizes = np.array([len(ag.route.lane_at) for ag in agents])
+        self.start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        self.last = sizes - 1
+        lut = np.zeros(max(col) + 1, dtype=np.int64)
+        lut[list(col)] = list(col.values())
+        self.lane_flat = lut[np.concatenate([ag.route.lane_at for ag in agents])]
+        self.cap_flat = np.concatenate([ag.speed_cap for ag in agents])
+        attr = {name: np.array([getattr(ag, name) for ag in agents], dtype=np.float64)
+                for name in ("length", "a_max", "b_comf", "headway", "min_gap", "s_entry", "t_entry", "v_entry",
+                             "stop_s", "stop_dwell")}
+        self.v_entry, self.stop_dwell = attr["v_entry"], attr["stop_dwell"]
+        self.route_len = np.array([ag.route.length for ag in agents])
+        self.interacts = np.array([ag.interacts for ag in agents])
+        half_len = 0.5 * attr["length"]
+        self.half_sum = half_len[:, None] + half_len[None, :]
+        self.not_self = ~np.eye(N, dtype=bool)
+        self.a_max, self.headway, self.min_gap = attr["a_max"], attr["headway"], attr["min_gap"]
+        self.two_sqrt_ab = 2.0 * np.sqrt(self.a_max * attr["b_comf"])
+        self.stop_s, self.t_entry = attr["stop_s"], attr["t_entry"]
+        self.s, self.v = attr["s_entry"].copy(), np.zeros(N)
+        self.active, self.waiting = np.zeros(N, dtype=bool), np.ones(N, dtype=bool)
+        self.stopping = np.isfinite(self.stop_s) & (self.stop_s > self.s)
+        self.stop_timer = np.zeros(N)
+        self.ar = np.arange(N)
+
+    def lane_positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each agent's index into the flat route tables, its lane column and its position on that lane."""
+        idx = self.start + np.minimum((self.s * (1.0 / _GRID)).astype(np.int64), self.last)  # s >= 0 always
+        lane = self.lane_flat[idx]
+        return idx, lane, self.s - self.offset[self.ar, lane]
+
+    def admissible(self, i: int, v_i: float) -> tuple[bool, float, float]:
+        """Whether agent i fits at its position among active agents, the gap it needs, a safe speed."""
+        s, offset, diverging, half_sum = self.s, self.offset, self.diverging, self.half_sum
+        _, lane, local = self.lane_positions()
+        others = self.active & self.interacts & self.not_self[i] & ~(diverging[i, lane] & (local > _DIVERGE_WINDOW))
+        pos = offset[i, lane] + local  # others' positions along i's route (nan: not on it)
+        ahead = others & (pos >= s[i])
+        gap_a = np.min(pos[ahead] - s[i] - half_sum[i, ahead], initial=np.inf)
+        pos_i = offset[:, lane[i]] + local[i]  # i's position along the others' routes
+        behind = self.active & self.interacts & self.not_self[i] & (pos_i >= s)
+        behind &= ~(diverging[:, lane[i]] & (local[i] > _DIVERGE_WINDOW))
+        gap_b = np.min(pos_i[behind] - s[behind] - half_sum[i, behind], initial=np.inf)
+        need = self.min_gap[i] + 0.5 * self.headway[i] * v_i
+        if gap_a < need or gap_b < need:
+            return False, need, v_i
+        if np.isfinite(gap_a):
+            v_lead = float(self.v[ahead][np.argmin(pos[ahead])])
+            v_i = min(v_i, v_lead + (gap_a - self.min_gap[i]) / self.headway[i])
+        return True, need, max(v_i, 0.0)
+
+    def enter(self, t: int) -> None:
+        """Agents whose entry time has come join, farthest along first, where they fit; at t = 0 an initial
+        placement that collides is moved back along the route (or, pushed off the map, enters later)."""
+        s = self.s
+        pending = np.flatnonzero(self.waiting & (self.t_entry <= t * DT + 1e-9))
+        for i in pending[np.argsort(-s[pending], kind="stable")]:
+            ok = not self.interacts[i]
+            v_i = min(self.v_entry[i], float(self.cap_flat[self.lane_positions()[0][i]]))
+            while not ok:
+                v_i = min(self.v_entry[i], float(self.cap_flat[self.lane_positions()[0][i]]))
+                ok, need, v_safe = self.admissible(i, v_i)
+                if ok:
+                    v_i = v_safe
+                elif t > 0 or s[i] <= 0.0:
+                    break  # wait at the entry point; retried next step
+                else:
+                    s[i] -= need + 2.0  # initial placement collides: move back along the route
+                    if s[i] <= 0.0:  # pushed off the map: enter later instead
+                        self.t_entry[i] = -s[i] / max(v_i, 1.0)
+                        s[i] = 0.0
+                        break
+            if ok:
+                self.active[i], self.waiting[i], self.v[i] = True, False, v_i
+        if t == 0:
+            self.stopping &= self.stop_s > s
+
+    def step(self) -> np.ndarray:
+        """One IDM update of the active agents (leaders on the route, stop lines); returns the accelerations."""
+        s, v = self.s, self.v
+        idx, lane, local = self.lane_positions()
+        ahead = self.offset[:, lane] + (local - s[:, None])  # [i, j]: how far j is ahead along i's route
+        mask = (self.active & self.interacts) & (ahead > 0) & self.not_self
+        mask &= ~(self.diverging[:, lane] & (local > _DIVERGE_WINDOW))
+        gap = np.where(mask, ahead - self.half_sum, np.inf)
+        lead = np.argmin(gap, axis=1)
+        gap_min = gap[self.ar, lead]
+        v_lead = v[lead]
+        gap_stop = np.where(self.stopping, self.stop_s - s, np.inf)
+        use_stop = gap_stop < gap_min
+        gap_min = np.where(use_stop, gap_stop, np.where(self.interacts, gap_min, np.inf))
+        v_lead = np.where(use_stop, 0.0, v_lead)
+
+        # The IDM lags a falling desired speed; also reading the cap a little ahead keeps curve
+        # speeds close to the lateral-acceleration limit.
+        preview = self.start + np.minimum(((s + _PREVIEW * v) * (1.0 / _GRID)).astype(np.int64), self.last)
+        v0 = np.maximum(np.minimum(self.cap_flat[idx], self.cap_flat[preview]), 0.5)
+        s_star = self.min_gap + np.maximum(0.0, v * self.headway + v * (v - v_lead) / self.two_sqrt_ab)
+        interaction = np.where(gap_min < np.inf, (s_star / np.maximum(gap_min, 0.1)) ** 2, 0.0)
+        acc = np.minimum(np.maximum(self.a_max * (1.0 - (v / v0) ** 4 - interaction), -8.0), self.a_max)
+        v_new = np.where(self.active, np.maximum(v + acc * DT, 0.0), v)
+        accel = (v_new - v) * (1.0 / DT)
+
+        # Stop-sign bookkeeping: count the time spent (nearly) stopped at the line, then release.
+        self.stop_timer += DT * (self.stopping & self.active & (v < 0.3) & (gap_stop < 2.0))
+        self.stopping &= self.stop_timer < self.stop_dwell
+
+        self.s = s + 0.5 * (v + v_new) * DT
+        self.v = v_new
+        self.active &= self.s < self.route_len
+        return accel
+
+
+def _route_offsets(agents: list[_Agent], layout: _Layout, col: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Per agent and lane column: the route arc length where the lane starts (NaN: not on the route), and
+    whether it is a diverging connector.
+
+    Connectors that leave the same approach lane (diverge) or enter the same exit lane (merge) as an
+    agent's own connector also hold leaders: a car just ahead on a diverging connector is still in the
+    way for a few metres, and merging cars queue by their distance to the merge point.
+    """
+    N = len(agents)
+    offset = np.full((N, len(col)), np.nan)
     diverging = np.zeros((N, len(col)), dtype=bool)
     lanes = layout.lanes
     for i, ag in enumerate(agents):
@@ -762,113 +925,7 @@ def _simulate(agents: list[_Agent], layout: _Layout, T: int) -> _Sim:
         for other in lanes[exit_lane].predecessors:
             if other != cid:
                 offset[i, col[other]] = ag.route.lane_start[exit_lane] - layout.lane_lengths[other]
-    sizes = np.array([len(ag.route.lane_at) for ag in agents])
-    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    lut = np.zeros(max(col) + 1, dtype=np.int64)
-    lut[list(col)] = list(col.values())
-    lane_flat = lut[np.concatenate([ag.route.lane_at for ag in agents])]
-    cap_flat = np.concatenate([ag.speed_cap for ag in agents])
-    attr = {name: np.array([getattr(ag, name) for ag in agents], dtype=np.float64)
-            for name in ("length", "a_max", "b_comf", "headway", "min_gap", "s_entry", "t_entry", "v_entry",
-                         "stop_s", "stop_dwell")}
-    route_len = np.array([ag.route.length for ag in agents])
-    interacts = np.array([ag.interacts for ag in agents])
-    half_len = 0.5 * attr["length"]
-    half_sum = half_len[:, None] + half_len[None, :]
-    not_self = ~np.eye(N, dtype=bool)
-    a_max, headway, min_gap = attr["a_max"], attr["headway"], attr["min_gap"]
-    two_sqrt_ab = 2.0 * np.sqrt(a_max * attr["b_comf"])
-    stop_s, t_entry = attr["stop_s"], attr["t_entry"]
-    last = sizes - 1
-    s, v = attr["s_entry"].copy(), np.zeros(N)
-    active, waiting = np.zeros(N, dtype=bool), np.ones(N, dtype=bool)
-    stopping = np.isfinite(stop_s) & (stop_s > s)
-    stop_timer = np.zeros(N)
-    ar = np.arange(N)
-
-    def lane_positions() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        idx = start + np.minimum((s * (1.0 / _GRID)).astype(np.int64), last)  # s >= 0 always
-        lane = lane_flat[idx]
-        return idx, lane, s - offset[ar, lane]
-
-    def admissible(i: int, v_i: float) -> tuple[bool, float, float]:
-        """Whether agent i fits at its position among active agents, the gap it needs, a safe speed."""
-        _, lane, local = lane_positions()
-        others = active & interacts & not_self[i] & ~(diverging[i, lane] & (local > _DIVERGE_WINDOW))
-        pos = offset[i, lane] + local  # others' positions along i's route (nan: not on it)
-        ahead = others & (pos >= s[i])
-        gap_a = np.min(pos[ahead] - s[i] - half_sum[i, ahead], initial=np.inf)
-        pos_i = offset[:, lane[i]] + local[i]  # i's position along the others' routes
-        behind = active & interacts & not_self[i] & (pos_i >= s)
-        behind &= ~(diverging[:, lane[i]] & (local[i] > _DIVERGE_WINDOW))
-        gap_b = np.min(pos_i[behind] - s[behind] - half_sum[i, behind], initial=np.inf)
-        need = min_gap[i] + 0.5 * headway[i] * v_i
-        if gap_a < need or gap_b < need:
-            return False, need, v_i
-        if np.isfinite(gap_a):
-            v_lead = float(v[ahead][np.argmin(pos[ahead])])
-            v_i = min(v_i, v_lead + (gap_a - min_gap[i]) / headway[i])
-        return True, need, max(v_i, 0.0)
-
-    for t in range(T):
-        if waiting.any():
-            pending = np.flatnonzero(waiting & (t_entry <= t * DT + 1e-9))
-            for i in pending[np.argsort(-s[pending], kind="stable")]:
-                ok = not interacts[i]
-                v_i = min(attr["v_entry"][i], float(cap_flat[lane_positions()[0][i]]))
-                while not ok:
-                    v_i = min(attr["v_entry"][i], float(cap_flat[lane_positions()[0][i]]))
-                    ok, need, v_safe = admissible(i, v_i)
-                    if ok:
-                        v_i = v_safe
-                    elif t > 0 or s[i] <= 0.0:
-                        break  # wait at the entry point; retried next step
-                    else:
-                        s[i] -= need + 2.0  # initial placement collides: move back along the route
-                        if s[i] <= 0.0:  # pushed off the map: enter later instead
-                            t_entry[i] = -s[i] / max(v_i, 1.0)
-                            s[i] = 0.0
-                            break
-                if ok:
-                    active[i], waiting[i], v[i] = True, False, v_i
-            if t == 0:
-                stopping &= stop_s > s
-
-        valid[:, t] = active
-        s_hist[:, t] = s
-        v_hist[:, t] = v
-
-        idx, lane, local = lane_positions()
-        ahead = offset[:, lane] + (local - s[:, None])  # [i, j]: how far j is ahead along i's route
-        mask = (active & interacts) & (ahead > 0) & not_self
-        mask &= ~(diverging[:, lane] & (local > _DIVERGE_WINDOW))
-        gap = np.where(mask, ahead - half_sum, np.inf)
-        lead = np.argmin(gap, axis=1)
-        gap_min = gap[ar, lead]
-        v_lead = v[lead]
-        gap_stop = np.where(stopping, stop_s - s, np.inf)
-        use_stop = gap_stop < gap_min
-        gap_min = np.where(use_stop, gap_stop, np.where(interacts, gap_min, np.inf))
-        v_lead = np.where(use_stop, 0.0, v_lead)
-
-        # The IDM lags a falling desired speed; also reading the cap a little ahead keeps curve
-        # speeds close to the lateral-acceleration limit.
-        preview = start + np.minimum(((s + _PREVIEW * v) * (1.0 / _GRID)).astype(np.int64), last)
-        v0 = np.maximum(np.minimum(cap_flat[idx], cap_flat[preview]), 0.5)
-        s_star = min_gap + np.maximum(0.0, v * headway + v * (v - v_lead) / two_sqrt_ab)
-        interaction = np.where(gap_min < np.inf, (s_star / np.maximum(gap_min, 0.1)) ** 2, 0.0)
-        acc = np.minimum(np.maximum(a_max * (1.0 - (v / v0) ** 4 - interaction), -8.0), a_max)
-        v_new = np.where(active, np.maximum(v + acc * DT, 0.0), v)
-        a_hist[:, t] = (v_new - v) * (1.0 / DT)
-
-        # Stop-sign bookkeeping: count the time spent (nearly) stopped at the line, then release.
-        stop_timer += DT * (stopping & active & (v < 0.3) & (gap_stop < 2.0))
-        stopping &= stop_timer < attr["stop_dwell"]
-
-        s = s + 0.5 * (v + v_new) * DT
-        v = v_new
-        active &= s < route_len
-    return _Sim(s_hist, v_hist, a_hist, valid)
+    return offset, diverging
 
 
 def _vehicle_states(agents: list[_Agent], sim: _Sim, layout: _Layout) -> tuple[np.ndarray, list[list[int]]]:
