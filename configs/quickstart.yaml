@@ -34,10 +34,10 @@ model:
     model:
       class_path: scgan_zoo.models.SCGAN
       init_args:
-        height: 64
-        width: 64
-        resolution: 1.0
-        origin: [10, 32]
+        height: null            # the raster geometry: null = the data's (data section or manifest)
+        width: null
+        resolution: null
+        origin: null
         sigma: 2.0
         noise_dim: 8
         backbone: mobilenetv3_small_050

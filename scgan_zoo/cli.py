@@ -93,6 +93,34 @@ def _one_process(trainer_cfg: Any) -> bool:
     return str(devices) in ("1", "[0]") and int(nodes) == 1
 
 
+GEOMETRY_ARGS = ("height", "width", "resolution", "origin")
+
+
+def link_raster_geometry(cfg: Any) -> None:
+    """Give the model the data's raster geometry, so a config states it once (in the data section, or the
+    dataset's manifest): a model given as ``class_path``/``init_args`` whose ``height``/``width``/
+    ``resolution``/``origin`` are None (unset) gets the data's. A model that states its geometry keeps it
+    (the task refuses data of another geometry when it sees the first batch)."""
+    from scgan_zoo.data.datamodule import dataset_raster_geometry
+
+    task_args = cfg.get("model", {}).get("init_args") if hasattr(cfg.get("model"), "get") else None
+    spec = task_args.get("model") if task_args is not None else None
+    args = spec.get("init_args") if hasattr(spec, "get") else None
+    if args is None or not all(k in args for k in GEOMETRY_ARGS):
+        return
+    unset = [k for k in GEOMETRY_ARGS if args[k] is None]
+    data = cfg.get("data")
+    if not unset or data is None:
+        return
+    geometry = dataset_raster_geometry(data.get("root"), data.get("synthetic"))
+    if geometry is None:
+        return
+    values = {"height": geometry.height, "width": geometry.width, "resolution": geometry.resolution,
+              "origin": list(geometry.origin)}
+    for k in unset:
+        args[k] = values[k]
+
+
 def cli_main(args: list[str] | None = None, run: bool = True):
     """The LightningCLI (fit/validate/test/predict); returns the CLI object."""
     import lightning as L
@@ -108,6 +136,9 @@ def cli_main(args: list[str] | None = None, run: bool = True):
             if _one_process(cfg) and cfg.get("strategy") == "ddp_find_unused_parameters_true":
                 kwargs.setdefault("strategy", "auto")
             return super().instantiate_trainer(**kwargs)
+
+        def before_instantiate_classes(self) -> None:
+            link_raster_geometry(self.config[self.subcommand] if self.subcommand else self.config)
 
 
     # A one-line usage: on a bad value, argparse prints the usage before the error, and the full one

@@ -60,7 +60,7 @@ def test_print_config_shows_paper_settings(capsys: pytest.CaptureFixture) -> Non
     cfg = yaml.safe_load(capsys.readouterr().out)
     gan = cfg["model"]["init_args"]
     scgan = gan["model"]["init_args"]
-    assert (scgan["height"], scgan["width"], scgan["resolution"], scgan["sigma"]) == (300, 300, 0.2, 2.0)
+    assert (scgan["height"], scgan["width"], scgan["resolution"], scgan["sigma"]) == (None, None, None, 2.0)
     assert (gan["n_critic"], gan["gradient_penalty_weight"]) == (3, 10.0)
     assert (gan["variety_loss_weight"], gan["variety_samples"]) == (0.0, 3)
     assert cfg["data"]["batch_size"] == 64
@@ -210,3 +210,39 @@ def test_lightning_tips_and_our_progress_bar_note_are_filtered_only() -> None:
     assert keep(record("The following callbacks returned in `LightningModule.configure_callbacks` will override "
                        "existing callbacks passed to Trainer: ModelCheckpoint"))
     assert keep(record("`Trainer.fit` stopped: `max_steps=1` reached."))
+
+
+# ----------------------------------------------------------------------------- the raster geometry, stated once
+def _built_geometry(tmp_path: Path, *args: str):
+    from scgan_zoo.cli import cli_main
+
+    base = ["--trainer.default_root_dir", str(tmp_path), "--trainer.logger", "false", "--trainer.accelerator", "cpu"]
+    return cli_main([*args, *base], run=False).model.model.geometry
+
+
+def test_the_model_takes_the_data_sections_raster_geometry(tmp_path: Path) -> None:
+    from scgan_zoo.geometry import RasterGeometry
+
+    quick = str(REPO / "configs" / "quickstart.yaml")
+    root = ["--data.root", str(tmp_path / "absent")]  # no dataset yet: the synthetic config says
+    assert _built_geometry(tmp_path, "--config", quick, *root) == RasterGeometry(64, 64, 1.0, (10, 32))
+    paper = _built_geometry(tmp_path, "--config", str(REPO / "configs/models/scgan.yaml"), *root)
+    assert paper == RasterGeometry(300, 300, 0.2, (50, 150))  # the synthetic defaults are the paper's
+    stated = _built_geometry(tmp_path, "--config", quick, *root, "--model.init_args.model.init_args.height", "48")
+    assert (stated.height, stated.width) == (48, 64)  # a stated value is kept (and checked against the data)
+
+
+def test_the_model_takes_a_written_datasets_raster_geometry(tmp_path: Path) -> None:
+    from scgan_zoo.data.datamodule import dataset_raster_geometry
+    from scgan_zoo.geometry import RasterGeometry
+
+    want = RasterGeometry(40, 30, 0.5, (8, 15))
+    (tmp_path / "ds").mkdir()
+    (tmp_path / "ds" / "manifest.json").write_text(json.dumps(
+        {"complete": True, "write_config": {"sample": {"raster": want.to_dict()}}}))
+    got = _built_geometry(tmp_path, "--config", str(REPO / "configs/quickstart.yaml"), "--data.root", str(tmp_path / "ds"))
+    assert got == want  # the manifest wins over the synthetic config that would have written it
+    assert dataset_raster_geometry(None, None) is None
+    (tmp_path / "ds" / "manifest.json").write_text("{")
+    with pytest.raises(ValueError, match="corrupt manifest"):
+        dataset_raster_geometry(tmp_path / "ds")

@@ -147,7 +147,8 @@ def test_config_carries_the_paper_training_settings(name: str) -> None:
     assert (task["variety_loss_weight"], task["variety_samples"]) == expected_variety
     args = model_section(cfg)["init_args"]
     if name.startswith("scgan"):
-        assert (args["height"], args["width"], args["resolution"], args["sigma"]) == (300, 300, 0.2, 2.0)
+        # the raster geometry is the data's (configs/data/synthetic.yaml writes the paper's 300 x 300 at 0.2 m/px)
+        assert (args["height"], args["width"], args["resolution"], args["sigma"]) == (None, None, None, 2.0)
 
 
 @pytest.mark.parametrize("data_config", DATA_CONFIGS, ids=lambda p: p.stem)

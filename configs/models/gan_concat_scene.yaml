@@ -35,10 +35,10 @@ model:
       class_path: scgan_zoo.models.BaselineGAN
       init_args:
         critic_type: concat_scene
-        height: 300
-        width: 300
-        resolution: 0.2
-        origin: [50, 150]
+        height: null            # the raster geometry: null = the data's (data section or manifest)
+        width: null
+        resolution: null
+        origin: null
         noise_dim: 32
         backbone: mobilenetv2_100
         generator_history_hidden: [64, 64]

@@ -34,10 +34,10 @@ model:
     model:
       class_path: scgan_zoo.models.SCGAN
       init_args:
-        height: 300
-        width: 300
-        resolution: 0.2
-        origin: [50.0, 150.0]
+        height: null            # the raster geometry: null = the data's (data section or manifest)
+        width: null
+        resolution: null
+        origin: null
         sigma: 2.0
         noise_dim: 32
         backbone: mobilenetv2_100

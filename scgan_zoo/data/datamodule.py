@@ -32,11 +32,12 @@ datamodule's ``on_after_batch_transfer`` turns them into float32 (`Batch.to_floa
 from __future__ import annotations
 
 import itertools
+import json
 import logging
 import math
 import multiprocessing
 import random
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,7 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from scgan_zoo.batch import Batch
 from scgan_zoo.data.shards import decode_sample, read_manifest, sample_name
+from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.processes import worker_initializer
 from scgan_zoo.schema import KEYS, SEGMENT_COLUMNS, TRAINING_KEYS, SampleShapes, check_drivable_arrays
 
@@ -56,6 +58,25 @@ log = logging.getLogger(__name__)
 
 
 ARRAY_KEYS = ("history", "history_valid", "future", "future_valid", "neighbors", "neighbors_valid")
+
+
+def dataset_raster_geometry(root: str | Path | None, synthetic: Mapping[str, Any] | None = None) -> RasterGeometry | None:
+    """The raster geometry of the samples a `TrajectoryDataModule` with this ``root`` / ``synthetic`` reads:
+    the one its manifest records (also of a dataset whose writing did not finish), else the one the
+    ``synthetic`` config would write; None when neither says (e.g. explicit shard URLs)."""
+    path = Path(root) / "manifest.json" if root is not None else None
+    if path is not None and path.is_file():
+        try:
+            raster = ((json.loads(path.read_text()).get("write_config") or {}).get("sample") or {}).get("raster")
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: corrupt manifest: {e}") from e
+        if raster:
+            return RasterGeometry.from_dict(raster)
+    if synthetic is not None:
+        from scgan_zoo.data.build import SynthDatasetConfig
+
+        return SynthDatasetConfig(**synthetic).sample_config().raster
+    return None
 
 
 def samples_of(url: str, handler: Any) -> Iterator[dict[str, Any]]:

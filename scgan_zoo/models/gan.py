@@ -37,6 +37,21 @@ from scgan_zoo.models.registry import PretrainedCfg, register_model, register_pr
 BaselineCriticType = Literal["no_scene", "concat_scene", "lstm_no_scene", "lstm_concat_scene"]
 
 
+PAPER_RASTER = RasterGeometry(300, 300, 0.2, (50.0, 150.0))
+"""The paper's per-actor raster: 300 x 300 px at 0.2 m/px, the actor 50 rows above the bottom, centred."""
+
+
+def raster_geometry(
+    height: int | None, width: int | None, resolution: float | None, origin: tuple[float, float] | None
+) -> RasterGeometry:
+    """The models' raster geometry from their arguments; None entries take the paper's (`PAPER_RASTER`)."""
+    p = PAPER_RASTER
+    return RasterGeometry(
+        p.height if height is None else height, p.width if width is None else width,
+        p.resolution if resolution is None else resolution, p.origin if origin is None else tuple(origin),
+    )
+
+
 class GANModel(nn.Module):
     """A conditional GAN: ``generator(batch, num_samples, noise) -> [B, K, T, 2]`` and
     ``critic(batch, traj [B, T, 2]) -> [B]``.
@@ -90,7 +105,9 @@ class SCGAN(GANModel):
 
     Args:
         height, width, resolution, origin: the scene raster's `RasterGeometry` (pixels, m/px,
-            (rows behind, columns left of) the actor) — must match the data.
+            (rows behind, columns left of) the actor); must match the data. None: the data's (the command
+            line fills it in from the data section or the dataset's manifest), else the paper's
+            (300 x 300 at 0.2 m/px, origin (50, 150)).
         sigma: rasterizer Gaussian standard deviation (m).
         noise_dim: generator noise size (0 = deterministic).
         backbone: generator's timm scene encoder.
@@ -110,10 +127,10 @@ class SCGAN(GANModel):
 
     def __init__(
         self,
-        height: int = 300,
-        width: int = 300,
-        resolution: float = 0.2,
-        origin: tuple[float, float] = (50.0, 150.0),
+        height: int | None = None,
+        width: int | None = None,
+        resolution: float | None = None,
+        origin: tuple[float, float] | None = None,
         sigma: float = 2.0,
         noise_dim: int = 32,
         backbone: str = "mobilenetv2_100",
@@ -132,7 +149,7 @@ class SCGAN(GANModel):
         critic_head: Literal["full", "pool"] = "full",
         raster_channels: int = 3,
     ) -> None:
-        geometry = RasterGeometry(height, width, resolution, tuple(origin))
+        geometry = raster_geometry(height, width, resolution, origin)
         super().__init__(
             generator=_generator(noise_dim, backbone, generator_history_hidden, generator_decoder_hidden, raster_channels,
                                  generator_output, generator_noise_injection),
@@ -160,8 +177,8 @@ class BaselineGAN(GANModel):
     Args:
         critic_type: ``"no_scene"`` (MLP), ``"concat_scene"`` (MLP + scene CNN vector),
             ``"lstm_no_scene"`` (LSTM), ``"lstm_concat_scene"`` (LSTM + scene CNN vector).
-        height, width, resolution, origin: the scene raster's `RasterGeometry` (as `SCGAN`; the scene
-            CNN's full-map head is sized by it) — must match the data.
+        height, width, resolution, origin: the scene raster's `RasterGeometry` (as `SCGAN`, None = the
+            data's or the paper's; the scene CNN's full-map head is sized by it); must match the data.
         noise_dim, backbone, generator_history_hidden, generator_decoder_hidden, generator_output,
             generator_noise_injection: generator (as `SCGAN`).
         critic_hidden: MLP trajectory-encoder sizes (``*_no_scene``/``concat_scene``).
@@ -176,10 +193,10 @@ class BaselineGAN(GANModel):
     def __init__(
         self,
         critic_type: BaselineCriticType = "no_scene",
-        height: int = 300,
-        width: int = 300,
-        resolution: float = 0.2,
-        origin: tuple[float, float] = (50.0, 150.0),
+        height: int | None = None,
+        width: int | None = None,
+        resolution: float | None = None,
+        origin: tuple[float, float] | None = None,
         noise_dim: int = 32,
         backbone: str = "mobilenetv2_100",
         generator_history_hidden: tuple[int, ...] = (64, 64),
@@ -199,7 +216,7 @@ class BaselineGAN(GANModel):
         kinds = ("no_scene", "concat_scene", "lstm_no_scene", "lstm_concat_scene")
         if critic_type not in kinds:
             raise ValueError(f"BaselineGAN: critic_type must be one of {kinds}, got {critic_type!r}")
-        geometry = RasterGeometry(height, width, resolution, tuple(origin))
+        geometry = raster_geometry(height, width, resolution, origin)
         super().__init__(
             generator=_generator(noise_dim, backbone, generator_history_hidden, generator_decoder_hidden, raster_channels,
                                  generator_output, generator_noise_injection),
