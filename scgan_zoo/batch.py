@@ -18,6 +18,7 @@ field                  shape            meaning
 ``neighbors``          [B, N, S, 6]     the nearest other actors' histories, same layout
 ``neighbors_valid``    [B, N, S] bool   their observed flags (all False = padding row)
 ``raster_geometry``    RasterGeometry   the raster's pixel <-> actor-frame mapping
+``time_layout``        TimeLayout       which instants ``history`` and ``future`` hold
 ``drivable``           DrivableRegions  per-actor drivable regions for the off-road metrics
 ``meta``               B dicts          `scgan_zoo.schema.META_FIELDS` (ids, world pose, ...)
 =====================  ===============  =======================================================
@@ -29,7 +30,7 @@ needs no ``future``). ``future_valid`` defaults to all True when ``future`` is g
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,7 +38,7 @@ import torch
 from torch import Tensor
 
 from scgan_zoo.geometry import RasterGeometry
-from scgan_zoo.schema import SEGMENT_COLUMNS
+from scgan_zoo.schema import SEGMENT_COLUMNS, TimeLayout
 
 REGION_KEYS = ("drivable", "drivable_dist", "drivable_kink_index", "drivable_kink_segments", "drivable_segments")
 """The flat collated keys `Batch.from_dict` gathers into `DrivableRegions`."""
@@ -59,8 +60,11 @@ def _as_bool(x: Tensor | None) -> Tensor | None:
     return x if x is None or x.dtype == torch.bool else x.bool()
 
 
-def shared_geometry(metas: Sequence[Mapping[str, Any]], key: str) -> RasterGeometry | None:
-    """The `RasterGeometry` stored under ``key`` in every sample's ``meta`` (None if in none of them).
+def shared_meta_value(
+    metas: Sequence[Mapping[str, Any]], key: str, parse: Callable[[Any], Any] = RasterGeometry.from_dict
+) -> Any:
+    """The value stored under ``key`` in every sample's ``meta``, parsed (a `RasterGeometry` by default;
+    None if in none of them).
 
     Raises ``ValueError`` naming the sample when it is missing from some, malformed, or not the same for all.
     """
@@ -72,13 +76,13 @@ def shared_geometry(metas: Sequence[Mapping[str, Any]], key: str) -> RasterGeome
     geometries = set()
     for i, d in enumerate(dicts):
         try:
-            geometries.add(RasterGeometry.from_dict(d))
+            geometries.add(parse(d))
         except ValueError as e:
             raise ValueError(f'Batch.meta[{i}]["{key}"]: {e}') from e
     if len(geometries) > 1:
         raise ValueError(
             f'Batch.meta: samples have different "{key}" values {sorted(map(str, geometries))}; '
-            "a batch must share one geometry"
+            "a batch must share one"
         )
     return geometries.pop()
 
@@ -158,6 +162,7 @@ class Batch:
     neighbors: Tensor | None = None
     neighbors_valid: Tensor | None = None
     raster_geometry: RasterGeometry | None = None
+    time_layout: TimeLayout | None = None
     drivable: DrivableRegions | None = None
     meta: list[dict[str, Any]] = field(default_factory=list)
 
@@ -174,6 +179,11 @@ class Batch:
             if self.history.shape[-1] < 2:
                 raise ValueError(f"Batch.history must be [B, S, D >= 2], got {tuple(self.history.shape)}")
             _check("history_valid", self.history_valid, tuple(self.history.shape[:2]))
+        lay = self.time_layout
+        if lay is not None and self.history is not None and self.history.shape[1] != lay.history_steps:
+            raise ValueError(f"Batch.history has {self.history.shape[1]} rows but time_layout is {lay}")
+        if lay is not None and self.future is not None and self.future.shape[1] != lay.future_steps:
+            raise ValueError(f"Batch.future has {self.future.shape[1]} points but time_layout is {lay}")
         if self.future is not None:
             _check("future", self.future, (B, None, 2))
             _check("future_valid", self.future_valid, tuple(self.future.shape[:2]))
@@ -274,7 +284,7 @@ class Batch:
     def to_dict(self) -> dict[str, Any]:
         """The collated schema keys (the inverse of `from_dict`; None fields are left out)."""
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-               if f.name not in ("drivable", "raster_geometry") and getattr(self, f.name) is not None}
+               if f.name not in ("drivable", "raster_geometry", "time_layout") and getattr(self, f.name) is not None}
         if self.drivable is not None:
             d = self.drivable
             regions = dict(zip(REGION_KEYS, (d.wkb, d.dist, d.kink_index, d.kink_segments, d.segments), strict=True))
@@ -285,21 +295,22 @@ class Batch:
     def from_dict(cls, data: Mapping[str, Any]) -> Batch:
         """A batch from the collated schema keys (`scgan_zoo.schema`): tensors, ``drivable`` (a list of
         WKB), the ``drivable_*`` arrays and ``meta``; the geometries are read from ``meta``."""
-        fields = {f.name for f in dataclasses.fields(cls)} - {"drivable", "raster_geometry"}
+        fields = {f.name for f in dataclasses.fields(cls)} - {"drivable", "raster_geometry", "time_layout"}
         unknown = sorted(set(data) - fields - set(REGION_KEYS))
         if unknown:
             raise KeyError(f"Batch.from_dict: unknown keys {unknown} (known: {sorted(fields | set(REGION_KEYS))})")
         meta = list(data.get("meta") or [])
         kwargs: dict[str, Any] = {k: data[k] for k in fields if k in data}
         kwargs["meta"] = meta
-        kwargs["raster_geometry"] = shared_geometry(meta, "raster_geometry")
+        kwargs["raster_geometry"] = shared_meta_value(meta, "raster_geometry")
+        kwargs["time_layout"] = shared_meta_value(meta, "time_layout", TimeLayout.from_dict)
         if any(k in data for k in REGION_KEYS):
             if "drivable" not in data:
                 raise KeyError("Batch.from_dict: drivable_* arrays without the drivable polygons (key 'drivable')")
             kwargs["drivable"] = DrivableRegions(
                 wkb=list(data["drivable"]),
                 dist=data.get("drivable_dist"),
-                geometry=shared_geometry(meta, "drivable_dist_geometry"),
+                geometry=shared_meta_value(meta, "drivable_dist_geometry"),
                 kink_index=data.get("drivable_kink_index"),
                 kink_segments=data.get("drivable_kink_segments"),
                 segments=data.get("drivable_segments"),

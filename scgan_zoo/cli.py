@@ -96,29 +96,32 @@ def _one_process(trainer_cfg: Any) -> bool:
 GEOMETRY_ARGS = ("height", "width", "resolution", "origin")
 
 
-def link_raster_geometry(cfg: Any) -> None:
-    """Give the model the data's raster geometry, so a config states it once (in the data section, or the
-    dataset's manifest): a model given as ``class_path``/``init_args`` whose ``height``/``width``/
-    ``resolution``/``origin`` are None (unset) gets the data's. A model that states its geometry keeps it
-    (the task refuses data of another geometry when it sees the first batch)."""
-    from scgan_zoo.data.datamodule import dataset_raster_geometry
+def link_data_properties(cfg: Any) -> None:
+    """Give the model the data's raster geometry and time layout, so a config states them once (in the data
+    section, or the dataset's manifest): a model given as ``class_path``/``init_args`` whose ``height``/
+    ``width``/``resolution``/``origin`` or ``time_layout`` are None (unset) gets the data's. A model that
+    states them keeps them (the task refuses data of another geometry or layout at the first batch)."""
+    from scgan_zoo.data.datamodule import dataset_sample_properties
 
     task_args = cfg.get("model", {}).get("init_args") if hasattr(cfg.get("model"), "get") else None
     spec = task_args.get("model") if task_args is not None else None
     args = spec.get("init_args") if hasattr(spec, "get") else None
-    if args is None or not all(k in args for k in GEOMETRY_ARGS):
-        return
-    unset = [k for k in GEOMETRY_ARGS if args[k] is None]
     data = cfg.get("data")
-    if not unset or data is None:
+    if args is None or data is None:
         return
-    geometry = dataset_raster_geometry(data.get("root"), data.get("synthetic"))
-    if geometry is None:
+    fill_geometry = all(k in args for k in GEOMETRY_ARGS) and any(args[k] is None for k in GEOMETRY_ARGS)
+    fill_layout = "time_layout" in args and args["time_layout"] is None
+    if not (fill_geometry or fill_layout):
         return
-    values = {"height": geometry.height, "width": geometry.width, "resolution": geometry.resolution,
-              "origin": list(geometry.origin)}
-    for k in unset:
-        args[k] = values[k]
+    geometry, layout = dataset_sample_properties(data.get("root"), data.get("synthetic"))
+    if fill_geometry and geometry is not None:
+        values = {"height": geometry.height, "width": geometry.width, "resolution": geometry.resolution,
+                  "origin": list(geometry.origin)}
+        for k in GEOMETRY_ARGS:
+            if args[k] is None:
+                args[k] = values[k]
+    if fill_layout and layout is not None:
+        args["time_layout"] = type(spec)(**layout.to_dict())  # a namespace, as the parser makes for a dataclass
 
 
 def cli_main(args: list[str] | None = None, run: bool = True):
@@ -138,7 +141,7 @@ def cli_main(args: list[str] | None = None, run: bool = True):
             return super().instantiate_trainer(**kwargs)
 
         def before_instantiate_classes(self) -> None:
-            link_raster_geometry(self.config[self.subcommand] if self.subcommand else self.config)
+            link_data_properties(self.config[self.subcommand] if self.subcommand else self.config)
 
 
     # A one-line usage: on a bad value, argparse prints the usage before the error, and the full one

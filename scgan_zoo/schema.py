@@ -1,19 +1,20 @@
 """The shard sample schema: keys, shapes, dtypes and the version, in one place.
 
 A sample is one (target actor, current time t_c). Everything is in the target's actor frame at t_c
-(see `scgan_zoo.geometry`). Time indexing (10 Hz tracks): history = steps t_c-4 .. t_c (oldest
-first, the last row is "now"); future = steps t_c+5, t_c+10, ..., t_c+40 (2 Hz, 0.5 s .. 4 s).
+(see `scgan_zoo.geometry`). Time indexing: the dataset's `TimeLayout` (S history rows, oldest first,
+the last row is "now"; T future points); the paper's, on 10 Hz tracks: history = steps t_c-4 .. t_c,
+future = steps t_c+5, t_c+10, ..., t_c+40 (2 Hz, 0.5 s .. 4 s).
 
 ==============================  =========  =======  ==================================================
 key (in the tar)                shape      dtype    meaning
 ==============================  =========  =======  ==================================================
 ``raster.png``                  [H, W, 3]  uint8    RGB scene raster (`render.scene_raster`)
-``history.npy``                 [5, 6]     float32  target states [x, y, v, a, heading, heading_rate]
-``history_valid.npy``           [5]        bool     observed flags of the history steps
-``future.npy``                  [8, 2]     float32  ground-truth future positions (x, y)
-``future_valid.npy``            [8]        bool     observed flags of the future points
-``neighbors.npy``               [N, 5, 6]  float32  nearest other actors' histories, same frame/layout
-``neighbors_valid.npy``         [N, 5]     bool     their observed flags (all False = padding row)
+``history.npy``                 [S, 6]     float32  target states [x, y, v, a, heading, heading_rate]
+``history_valid.npy``           [S]        bool     observed flags of the history steps
+``future.npy``                  [T, 2]     float32  ground-truth future positions (x, y)
+``future_valid.npy``            [T]        bool     observed flags of the future points
+``neighbors.npy``               [N, S, 6]  float32  nearest other actors' histories, same frame/layout
+``neighbors_valid.npy``         [N, S]     bool     their observed flags (all False = padding row)
 ``drivable.wkb``                bytes      -        shapely WKB of the drivable region (actor frame)
 ``drivable_dist.npy``           [Hd, Wd]   float16  signed distance (m) to the region, < 0 inside
 ``drivable_kink_cells.npy``     [Nk]       int32    field cells where bilinear lookup is unreliable
@@ -57,6 +58,84 @@ FUTURE_STRIDE = 5  # 10 Hz track steps between future points (2 Hz)
 FUTURE_STEPS = 8  # 0.5 s .. 4 s
 STATE_DIM = 6
 
+TRACK_DT = 0.1  # s between the rows of the 10 Hz tracks of the built-in sources
+
+
+@dataclass(frozen=True)
+class TimeLayout:
+    """Which instants a sample holds: ``history_steps`` states ``history_dt`` apart, the last at the current
+    time t_c, and ``future_steps`` points ``future_dt`` apart after it (seconds).
+
+    A property of a dataset (its manifest, every sample's ``meta``, `scgan_zoo.batch.Batch.time_layout`)
+    and of each model (its ``time_layout`` argument); a task refuses data of another layout.
+
+    >>> PAPER_LAYOUT
+    TimeLayout(history_steps=5, history_dt=0.1, future_steps=8, future_dt=0.5)
+    >>> ETH_UCY_LAYOUT.future_times()[-1]  # 12 points 0.4 s apart
+    4.8
+    """
+
+    history_steps: int = HISTORY_STEPS
+    history_dt: float = TRACK_DT
+    future_steps: int = FUTURE_STEPS
+    future_dt: float = FUTURE_STRIDE * TRACK_DT
+
+    def __post_init__(self) -> None:
+        for name in ("history_steps", "future_steps"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"TimeLayout.{name} must be an integer >= 1, got {v!r}")
+        for name in ("history_dt", "future_dt"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"TimeLayout.{name} must be > 0 seconds, got {getattr(self, name)}")
+
+    def __str__(self) -> str:
+        return (f"{self.history_steps} past states {self.history_dt:g} s apart, "
+                f"{self.future_steps} future points {self.future_dt:g} s apart")
+
+    def history_times(self) -> list[float]:
+        """Times of the history rows relative to t_c, oldest first, the last 0 (s)."""
+        return [round((k - (self.history_steps - 1)) * self.history_dt, 9) for k in range(self.history_steps)]
+
+    def future_times(self) -> list[float]:
+        """Times of the future points after t_c (s)."""
+        return [round((k + 1) * self.future_dt, 9) for k in range(self.future_steps)]
+
+    def track_offsets(self, track_dt: float = TRACK_DT) -> tuple[np.ndarray, np.ndarray]:
+        """History and future offsets in rows of tracks sampled every ``track_dt`` s: ``([S], [T])``.
+
+        Raises ``ValueError`` unless both spacings are whole multiples of ``track_dt``.
+        """
+        strides = []
+        for name in ("history_dt", "future_dt"):
+            k = getattr(self, name) / track_dt
+            if abs(k - round(k)) > 1e-6 or round(k) < 1:
+                raise ValueError(f"TimeLayout.{name} = {getattr(self, name)} s is not a multiple of the tracks' "
+                                 f"{track_dt} s")
+            strides.append(int(round(k)))
+        h, f = strides
+        return h * np.arange(-(self.history_steps - 1), 1), f * np.arange(1, self.future_steps + 1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"history_steps": self.history_steps, "history_dt": self.history_dt,
+                "future_steps": self.future_steps, "future_dt": self.future_dt}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TimeLayout:
+        try:
+            return cls(int(d["history_steps"]), float(d["history_dt"]), int(d["future_steps"]), float(d["future_dt"]))
+        except (KeyError, TypeError) as e:
+            raise ValueError(f"not a time layout: {d!r} ({e})") from e
+
+
+PAPER_LAYOUT = TimeLayout()
+"""The paper's: 5 states at 10 Hz (0.4 s back + now), 8 points at 2 Hz (0.5 .. 4 s)."""
+ETH_UCY_LAYOUT = TimeLayout(history_steps=8, history_dt=0.4, future_steps=12, future_dt=0.4)
+"""The ETH/UCY benchmark's (Social-GAN): 8 observed (3.2 s), 12 predicted (4.8 s), 2.5 Hz."""
+AV2_BENCHMARK_LAYOUT = TimeLayout(history_steps=50, history_dt=0.1, future_steps=60, future_dt=0.1)
+"""The Argoverse 2 motion-forecasting benchmark's: 5 s of history, 6 s of future at 10 Hz."""
+
+
 KEYS = (
     "raster.png",
     "history.npy",
@@ -97,6 +176,7 @@ META_FIELDS = (
     "raster_geometry",  # RasterGeometry.to_dict()
     "drivable_dist_geometry",  # RasterGeometry.to_dict() of drivable_dist.npy
     "drivable_status",  # how the region was found (see render.drivable)
+    "time_layout",  # TimeLayout.to_dict() (absent in datasets written before it: the paper's layout)
 )
 
 
@@ -161,7 +241,10 @@ class SampleShapes:
     def from_manifest(cls, manifest: Mapping[str, Any]) -> SampleShapes:
         sample = (manifest.get("write_config") or {}).get("sample") or {}
         raster, fld = sample.get("raster"), sample.get("drivable_field")
+        layout = TimeLayout.from_dict(sample["time_layout"]) if sample.get("time_layout") else PAPER_LAYOUT
         return cls(
+            history_steps=layout.history_steps,
+            future_steps=layout.future_steps,
             max_neighbors=sample.get("max_neighbors"),
             raster_hw=(int(raster["height"]), int(raster["width"])) if raster else None,
             field_hw=(int(fld["height"]), int(fld["width"])) if fld else None,
@@ -227,3 +310,4 @@ class SampleConfig:
     target_types: tuple[str, ...] = ("vehicle", "bus")
     min_track_category: int = 0  # Argoverse 2 track category: 2 = scored and focal only, 3 = focal only
     history_fade: bool = True  # draw past footprints with fading shades
+    time_layout: TimeLayout = PAPER_LAYOUT  # which instants a sample holds

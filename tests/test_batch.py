@@ -9,7 +9,7 @@ import pytest
 import torch
 from lightning.fabric.utilities.apply_func import move_data_to_device
 
-from scgan_zoo.batch import Batch, DrivableRegions, shared_geometry
+from scgan_zoo.batch import Batch, DrivableRegions, shared_meta_value
 from tests.conftest import TINY_FIELD, TINY_RASTER, random_batch, random_batch_dict
 
 
@@ -74,13 +74,13 @@ def test_drivable_regions_checks() -> None:
 
 def test_geometries_in_meta_must_agree() -> None:
     metas = [{"g": TINY_FIELD.to_dict()}, {"g": TINY_FIELD.scaled(0.5).to_dict()}]
-    with pytest.raises(ValueError, match="share one geometry"):
-        shared_geometry(metas, "g")
+    with pytest.raises(ValueError, match="share one"):
+        shared_meta_value(metas, "g")
     with pytest.raises(ValueError, match=r'Batch.meta\[1\]\["g"\]'):
-        shared_geometry([{"g": TINY_FIELD.to_dict()}, {"g": {}}], "g")
+        shared_meta_value([{"g": TINY_FIELD.to_dict()}, {"g": {}}], "g")
     with pytest.raises(ValueError, match='"g" is missing for some samples'):
-        shared_geometry([{"g": TINY_FIELD.to_dict()}, {}], "g")
-    assert shared_geometry([{}, {}], "g") is None
+        shared_meta_value([{"g": TINY_FIELD.to_dict()}, {}], "g")
+    assert shared_meta_value([{}, {}], "g") is None
 
 
 def test_require_names_the_reader_and_the_missing_fields() -> None:
@@ -138,3 +138,17 @@ def test_unknown_keys_are_refused() -> None:
         Batch.from_dict({"future": torch.zeros(1, 8, 2), "futures": torch.zeros(1, 8, 2)})
     with pytest.raises(KeyError, match="without the drivable polygons"):
         Batch.from_dict({"future": torch.zeros(1, 8, 2), "drivable_dist": torch.zeros(1, 3, 3)})
+
+
+def test_the_time_layout_comes_from_meta_and_must_fit_the_arrays() -> None:
+    from scgan_zoo.schema import PAPER_LAYOUT, TimeLayout
+
+    flat = random_batch_dict(2)
+    for m in flat["meta"]:
+        m["time_layout"] = PAPER_LAYOUT.to_dict()
+    batch = Batch.from_dict(flat)
+    assert batch.time_layout == PAPER_LAYOUT and batch[0:1].time_layout == PAPER_LAYOUT
+    with pytest.raises(ValueError, match="Batch.future has 8 points but time_layout is 5 past states"):
+        dataclasses.replace(batch, time_layout=TimeLayout(5, 0.1, 12, 0.4))
+    with pytest.raises(ValueError, match="Batch.history has 5 rows"):
+        dataclasses.replace(batch, time_layout=TimeLayout(8, 0.4, 8, 0.5))

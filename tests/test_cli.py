@@ -233,7 +233,7 @@ def test_the_model_takes_the_data_sections_raster_geometry(tmp_path: Path) -> No
 
 
 def test_the_model_takes_a_written_datasets_raster_geometry(tmp_path: Path) -> None:
-    from scgan_zoo.data.datamodule import dataset_raster_geometry
+    from scgan_zoo.data.datamodule import dataset_sample_properties
     from scgan_zoo.geometry import RasterGeometry
 
     want = RasterGeometry(40, 30, 0.5, (8, 15))
@@ -242,7 +242,7 @@ def test_the_model_takes_a_written_datasets_raster_geometry(tmp_path: Path) -> N
         {"complete": True, "write_config": {"sample": {"raster": want.to_dict()}}}))
     got = _built_geometry(tmp_path, "--config", str(REPO / "configs/quickstart.yaml"), "--data.root", str(tmp_path / "ds"))
     assert got == want  # the manifest wins over the synthetic config that would have written it
-    assert dataset_raster_geometry(None, None) is None
+    assert dataset_sample_properties(None, None) == (None, None)
     (tmp_path / "ds" / "manifest.json").write_text("{")
     with pytest.raises(ValueError, match="corrupt manifest"):
-        dataset_raster_geometry(tmp_path / "ds")
+        dataset_sample_properties(tmp_path / "ds")

@@ -13,6 +13,7 @@ import yaml
 
 from scgan_zoo.cli import cli_main
 from scgan_zoo.data.build import SynthDatasetConfig, write_synthetic_dataset
+from scgan_zoo.schema import TimeLayout
 
 ROOT = Path(__file__).resolve().parents[1]
 RASTER = dict(height=32, width=32, resolution=2.0, origin=[6, 16])
@@ -92,6 +93,43 @@ def test_predict_and_calling_the_task_refuse_another_geometry(tmp_path, dataset,
     batch = cli.datamodule.on_after_batch_transfer(batch, 0)
     with pytest.raises(ValueError, match="geometry"):
         cli.model(batch, num_samples=2)
+
+
+LAYOUT = TimeLayout(history_steps=3, history_dt=0.2, future_steps=6, future_dt=0.5)
+
+
+@pytest.fixture(scope="module")
+def layout_dataset(tmp_path_factory) -> Path:
+    """The tiny world written in another time layout (3 states 0.2 s apart, 6 points 0.5 s apart)."""
+    root = tmp_path_factory.mktemp("synth_layout")
+    write_synthetic_dataset(root, SynthDatasetConfig(
+        scenes=4, seed=3, time_stride=20, scenes_per_shard=1, raster_height=32, raster_width=32,
+        raster_resolution=2.0, raster_origin=(6, 16), field_height=30, field_width=20, field_resolution=5.0,
+        field_origin=(10, 10), max_neighbors=4, **LAYOUT.to_dict()))
+    return root
+
+
+def test_scgan_runs_end_to_end_on_another_time_layout(tmp_path, layout_dataset):
+    # The config leaves time_layout unset: the model takes the manifest's; fit, test and predict run on it.
+    cfg = tiny_config(tmp_path, layout_dataset)
+    cli = fit(cfg, max_steps=2)
+    model = cli.model.model
+    assert model.time_layout == LAYOUT and model.generator.future_steps == 6 and model.critic.in_chans == 3 + 6
+    (metrics,) = cli.trainer.test(cli.model, datamodule=cli.datamodule, verbose=False)
+    assert all(torch.isfinite(torch.tensor(v)) for v in metrics.values()) and "test/l2_min20_final" in metrics
+    out = cli.trainer.predict(cli.model, datamodule=cli.datamodule)
+    assert out[0]["samples"].shape[1:] == (cli.model.hparams.predict_samples, 6, 2)
+    batch = cli.datamodule.on_after_batch_transfer(next(iter(cli.datamodule.test_dataloader())), 0)
+    assert batch.time_layout == LAYOUT and batch.history.shape[1] == 3
+
+
+def test_a_model_of_another_time_layout_is_refused(tmp_path, layout_dataset):
+    cfg = tiny_config(tmp_path, layout_dataset)
+    paper = "{history_steps: 5, history_dt: 0.1, future_steps: 8, future_dt: 0.5}"
+    cli = cli_main(["--config", str(cfg), "--trainer.max_steps", "1", "--model.init_args.model.init_args.time_layout",
+                    paper], run=False)
+    with pytest.raises(ValueError, match=r"time layout \(3 past states 0.2 s apart.*differs from the model's \(5 past"):
+        cli.trainer.fit(cli.model, datamodule=cli.datamodule)
 
 
 @pytest.mark.slow

@@ -19,8 +19,7 @@ model:
     model:
       class_path: scgan_zoo.models.ConstantVelocity
       init_args:
-        future_steps: 8
-        future_dt: 0.5
+        time_layout: null        # the time layout: null = the data's (data section or manifest)
     eval_samples: 20
     predict_samples: 20
 data:

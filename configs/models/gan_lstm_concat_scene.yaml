@@ -54,6 +54,7 @@ model:
         critic_norm: layer
         critic_scene_head: full          # DCGAN: one conv over the whole last map
         raster_channels: 3
+        time_layout: null        # the time layout: null = the data's (data section or manifest)
     generator_optimizer:
       class_path: torch.optim.Adam
       init_args:

@@ -46,9 +46,7 @@ model:
         critic_embedding_dim: 16
         critic_hidden_dim: 64
         critic_mlp_dim: 64
-        future_steps: 8
-        history_dt: 0.1
-        future_dt: 0.5
+        time_layout: null        # the time layout: null = the data's (data section or manifest)
     generator_optimizer:
       class_path: torch.optim.Adam
       init_args:

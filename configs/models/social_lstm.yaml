@@ -41,9 +41,7 @@ model:
         hidden_dim: 128
         grid_size: 8
         neighborhood_size: 32.0
-        future_steps: 8
-        history_dt: 0.1
-        future_dt: 0.5
+        time_layout: null        # the time layout: null = the data's (data section or manifest)
     optimizer:
       class_path: torch.optim.RMSprop
       init_args:

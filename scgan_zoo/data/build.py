@@ -9,7 +9,7 @@ from typing import Any, Literal
 from scgan_zoo.data.shards import WriteConfig, write_dataset
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.scene import Scene
-from scgan_zoo.schema import SampleConfig, default_drivable_field
+from scgan_zoo.schema import PAPER_LAYOUT, SampleConfig, TimeLayout, default_drivable_field
 
 
 def split_counts(n: int, val_fraction: float, test_fraction: float) -> tuple[int, int, int]:
@@ -35,6 +35,8 @@ class SampleLayout:
         field_resolution: metres per distance-field cell.
         field_origin: (cells behind, cells left of) the actor in the distance field.
         max_neighbors: nearest other actors kept per sample (zero-padded).
+        history_steps, history_dt, future_steps, future_dt: the samples' `TimeLayout` (states / points and
+            their spacing in seconds, whole multiples of the tracks' 0.1 s); the paper's by default.
     """
 
     raster_height: int = 300
@@ -46,6 +48,14 @@ class SampleLayout:
     field_resolution: float = 0.5
     field_origin: tuple[float, float] = (100, 100)
     max_neighbors: int = 16
+    history_steps: int = PAPER_LAYOUT.history_steps
+    history_dt: float = PAPER_LAYOUT.history_dt
+    future_steps: int = PAPER_LAYOUT.future_steps
+    future_dt: float = PAPER_LAYOUT.future_dt
+
+    @property
+    def time_layout(self) -> TimeLayout:
+        return TimeLayout(self.history_steps, self.history_dt, self.future_steps, self.future_dt)
 
     def sample_config(self, min_track_category: int = 0) -> SampleConfig:
         return SampleConfig(
@@ -53,6 +63,7 @@ class SampleLayout:
             drivable_field=RasterGeometry(self.field_height, self.field_width, self.field_resolution, tuple(self.field_origin)),
             max_neighbors=self.max_neighbors,
             min_track_category=min_track_category,
+            time_layout=self.time_layout,
         )
 
 

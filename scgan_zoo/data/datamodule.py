@@ -52,7 +52,15 @@ from scgan_zoo.batch import Batch
 from scgan_zoo.data.shards import decode_sample, read_manifest, sample_name
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.processes import worker_initializer
-from scgan_zoo.schema import KEYS, SEGMENT_COLUMNS, TRAINING_KEYS, SampleShapes, check_drivable_arrays
+from scgan_zoo.schema import (
+    KEYS,
+    PAPER_LAYOUT,
+    SEGMENT_COLUMNS,
+    TRAINING_KEYS,
+    SampleShapes,
+    TimeLayout,
+    check_drivable_arrays,
+)
 
 log = logging.getLogger(__name__)
 
@@ -60,23 +68,28 @@ log = logging.getLogger(__name__)
 ARRAY_KEYS = ("history", "history_valid", "future", "future_valid", "neighbors", "neighbors_valid")
 
 
-def dataset_raster_geometry(root: str | Path | None, synthetic: Mapping[str, Any] | None = None) -> RasterGeometry | None:
-    """The raster geometry of the samples a `TrajectoryDataModule` with this ``root`` / ``synthetic`` reads:
-    the one its manifest records (also of a dataset whose writing did not finish), else the one the
-    ``synthetic`` config would write; None when neither says (e.g. explicit shard URLs)."""
+def dataset_sample_properties(
+    root: str | Path | None, synthetic: Mapping[str, Any] | None = None
+) -> tuple[RasterGeometry | None, TimeLayout | None]:
+    """The raster geometry and time layout of the samples a `TrajectoryDataModule` with this ``root`` /
+    ``synthetic`` reads: those its manifest records (also of a dataset whose writing did not finish; a
+    manifest without a layout is of the paper's), else those the ``synthetic`` config would write;
+    ``(None, None)`` when neither says (e.g. explicit shard URLs)."""
     path = Path(root) / "manifest.json" if root is not None else None
     if path is not None and path.is_file():
         try:
-            raster = ((json.loads(path.read_text()).get("write_config") or {}).get("sample") or {}).get("raster")
+            sample = (json.loads(path.read_text()).get("write_config") or {}).get("sample") or {}
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: corrupt manifest: {e}") from e
-        if raster:
-            return RasterGeometry.from_dict(raster)
+        raster = RasterGeometry.from_dict(sample["raster"]) if sample.get("raster") else None
+        layout = TimeLayout.from_dict(sample["time_layout"]) if sample.get("time_layout") else PAPER_LAYOUT
+        return raster, layout
     if synthetic is not None:
         from scgan_zoo.data.build import SynthDatasetConfig
 
-        return SynthDatasetConfig(**synthetic).sample_config().raster
-    return None
+        cfg = SynthDatasetConfig(**synthetic).sample_config()
+        return cfg.raster, cfg.time_layout
+    return None, None
 
 
 def samples_of(url: str, handler: Any) -> Iterator[dict[str, Any]]:

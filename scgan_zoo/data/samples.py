@@ -4,8 +4,8 @@ The output of `SampleBuilder.build` is a plain dict of numpy arrays / shapely ge
 with the schema of `scgan_zoo.schema` (before encoding into shard bytes).
 
 Eligibility (documented rule): an actor of a type in ``SampleConfig.target_types`` at step ``t`` is
-a target when it is observed at every history step ``t-4 .. t`` and at every future point
-``t+5, t+10, .., t+40``, and it *moves*: its maximum speed over those steps is at least
+a target when it is observed at every history step and every future point of the sample's
+`TimeLayout` (the paper's: ``t-4 .. t`` and ``t+5, t+10, .., t+40`` on 10 Hz tracks), and it *moves*: its maximum speed over those steps is at least
 ``SampleConfig.min_speed`` (m/s); and its track category is at least
 ``SampleConfig.min_track_category`` (Argoverse 2 scored/focal modes). ``time_stride`` keeps every
 n-th such ``t`` of each actor.
@@ -23,27 +23,32 @@ from scgan_zoo.render.distance_field import drivable_field
 from scgan_zoo.render.drivable import DrivableRegionFinder, to_actor_frame
 from scgan_zoo.render.scene_raster import SceneRasterizer
 from scgan_zoo.scene import HEADING, Scene, V, X, Y
-from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE, HISTORY_STEPS, SampleConfig
+from scgan_zoo.schema import SampleConfig
 
-HISTORY_OFFSETS = np.arange(-(HISTORY_STEPS - 1), 1)  # -4 .. 0
-FUTURE_OFFSETS = FUTURE_STRIDE * np.arange(1, FUTURE_STEPS + 1)  # 5 .. 40
+
+def track_offsets(scene: Scene, config: SampleConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The history and future offsets of the config's `TimeLayout` in rows of the scene's tracks."""
+    dts = np.diff(scene.timestamps)
+    track_dt = float(np.median(dts)) if len(dts) else config.time_layout.history_dt
+    return config.time_layout.track_offsets(track_dt)
 
 
 def eligible_targets(scene: Scene, config: SampleConfig, time_stride: int = 1) -> list[tuple[int, int]]:
     """``(actor_index, t)`` pairs that become samples, in a deterministic order."""
     tracks = scene.tracks
     T = tracks.num_steps
-    lo, hi = -HISTORY_OFFSETS[0], T - FUTURE_OFFSETS[-1]
+    history_offsets, future_offsets = track_offsets(scene, config)
+    lo, hi = -history_offsets[0], T - future_offsets[-1]
     if hi <= lo:
         return []
-    offsets = np.concatenate([HISTORY_OFFSETS, FUTURE_OFFSETS])
+    offsets = np.concatenate([history_offsets, future_offsets])
     ts = np.arange(lo, hi)
     out: list[tuple[int, int]] = []
     types = set(config.target_types)
     for i in range(tracks.num_actors):
         if tracks.object_types[i] not in types or tracks.categories[i] < config.min_track_category:
             continue
-        idx = ts[:, None] + offsets[None, :]  # [nt, 13]
+        idx = ts[:, None] + offsets[None, :]  # [nt, S + T]
         ok = tracks.valid[i][idx].all(axis=1)
         ok &= tracks.states[i, :, V][idx].max(axis=1) >= config.min_speed
         out.extend((i, int(t)) for t in ts[ok][::time_stride])
@@ -58,6 +63,7 @@ class SampleBuilder:
         self.config = config
         self.rasterizer = SceneRasterizer(scene, config.raster, fade=config.history_fade)
         self.region_finder = DrivableRegionFinder(scene.map)
+        self.history_offsets, self.future_offsets = track_offsets(scene, config)
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
         for actor, t in eligible_targets(self.scene, self.config):
@@ -69,12 +75,12 @@ class SampleBuilder:
         state = tracks.states[actor, t]
         origin, heading = state[[X, Y]], float(state[HEADING])
 
-        hist_idx = t + HISTORY_OFFSETS
+        hist_idx = t + self.history_offsets
         history = self._to_actor_frame(tracks.states[actor, hist_idx], origin, heading)
         history_valid = tracks.valid[actor, hist_idx]
         history[~history_valid] = 0.0
 
-        fut_idx = t + FUTURE_OFFSETS
+        fut_idx = t + self.future_offsets
         fut_idx_clipped = np.minimum(fut_idx, tracks.num_steps - 1)
         future_valid = (fut_idx < tracks.num_steps) & tracks.valid[actor, fut_idx_clipped]
         future = world_to_actor(tracks.states[actor, fut_idx_clipped][:, [X, Y]], origin, heading)
@@ -99,6 +105,7 @@ class SampleBuilder:
             "raster_geometry": cfg.raster.to_dict(),
             "drivable_dist_geometry": cfg.drivable_field.to_dict(),
             "drivable_status": status,
+            "time_layout": cfg.time_layout.to_dict(),
         }
         return {
             "raster": self.rasterizer.render(actor, t),
@@ -125,8 +132,9 @@ class SampleBuilder:
         """Histories of the ``max_neighbors`` nearest other actors observed at ``t`` within the radius."""
         cfg, tracks = self.config, self.scene.tracks
         n_max = cfg.max_neighbors
-        out = np.zeros((n_max, HISTORY_STEPS, 6), dtype=np.float32)
-        valid = np.zeros((n_max, HISTORY_STEPS), dtype=bool)
+        S = len(self.history_offsets)
+        out = np.zeros((n_max, S, 6), dtype=np.float32)
+        valid = np.zeros((n_max, S), dtype=bool)
         if n_max == 0:
             return out, valid
         d = np.linalg.norm(tracks.states[:, t, [X, Y]] - origin, axis=1)
@@ -134,7 +142,7 @@ class SampleBuilder:
         cand = cand[cand != actor]
         cand = cand[np.argsort(d[cand], kind="stable")][:n_max]
         if cand.size:
-            hist_idx = t + HISTORY_OFFSETS
+            hist_idx = t + self.history_offsets
             states = self._to_actor_frame(tracks.states[cand][:, hist_idx], origin, heading)
             v = tracks.valid[cand][:, hist_idx]
             states[~v] = 0.0

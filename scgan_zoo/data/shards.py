@@ -380,6 +380,7 @@ def _config_dict(config: WriteConfig) -> dict[str, Any]:
     d["sample"]["raster"] = config.sample.raster.to_dict()
     d["sample"]["drivable_field"] = config.sample.drivable_field.to_dict()
     d["sample"]["target_types"] = list(config.sample.target_types)
+    d["sample"]["time_layout"] = config.sample.time_layout.to_dict()
     return json.loads(json.dumps(d))
 
 

@@ -15,7 +15,7 @@ from torch import Tensor, nn
 
 from scgan_zoo.batch import Batch
 from scgan_zoo.models.registry import register_model
-from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE
+from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE, PAPER_LAYOUT, TimeLayout
 
 TRACK_DT = 0.1  # s between 10 Hz track steps (history)
 FUTURE_DT = FUTURE_STRIDE * TRACK_DT  # s between future points (2 Hz)
@@ -60,9 +60,10 @@ class ConstantVelocityGenerator(nn.Module):
 
     noise_dim = 0
 
-    def __init__(self, future_steps: int = FUTURE_STEPS, future_dt: float = FUTURE_DT) -> None:
+    def __init__(self, future_steps: int = FUTURE_STEPS, future_dt: float = FUTURE_DT, history_dt: float = TRACK_DT) -> None:
         super().__init__()
         self.future_steps = future_steps
+        self.history_dt = float(history_dt)
         self.register_buffer("times", future_times(future_steps, future_dt), persistent=False)
 
     def forward(self, batch: Batch, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
@@ -70,7 +71,8 @@ class ConstantVelocityGenerator(nn.Module):
             num_samples = noise.shape[1]
         if num_samples < 1:
             raise ValueError(f"ConstantVelocityGenerator: num_samples must be >= 1, got {num_samples}")
-        traj = extrapolate(*batch.require("history", "history_valid", by=type(self).__name__), self.times)
+        traj = extrapolate(*batch.require("history", "history_valid", by=type(self).__name__), self.times,
+                           self.history_dt)
         return traj[:, None].expand(-1, num_samples, -1, -1)
 
     def sample(self, batch: Batch, num_samples: int = 1) -> Tensor:
@@ -84,9 +86,12 @@ class ConstantVelocity(nn.Module):
     (`scgan_zoo.tasks.ForecastEvaluation`).
     """
 
-    def __init__(self, future_steps: int = FUTURE_STEPS, future_dt: float = FUTURE_DT) -> None:
+    def __init__(self, time_layout: TimeLayout | None = None) -> None:
+        """``time_layout``: the data's `TimeLayout` (None: the paper's)."""
         super().__init__()
-        self.generator = ConstantVelocityGenerator(future_steps, future_dt)
+        self.time_layout = time_layout or PAPER_LAYOUT
+        lay = self.time_layout
+        self.generator = ConstantVelocityGenerator(lay.future_steps, lay.future_dt, lay.history_dt)
 
     @property
     def future_steps(self) -> int:

@@ -33,6 +33,7 @@ from scgan_zoo.models.backbones import Norm2d
 from scgan_zoo.models.critics import SceneCompliantCritic, TrajectoryCritic
 from scgan_zoo.models.generator import NoiseInjection, OutputKind, TrajectoryGenerator
 from scgan_zoo.models.registry import PretrainedCfg, register_model, register_pretrained
+from scgan_zoo.schema import PAPER_LAYOUT, TimeLayout
 
 BaselineCriticType = Literal["no_scene", "concat_scene", "lstm_no_scene", "lstm_concat_scene"]
 
@@ -88,8 +89,13 @@ def _generator(
     raster_channels: int,
     output: OutputKind,
     noise_injection: NoiseInjection,
+    layout: TimeLayout,
 ) -> TrajectoryGenerator:
     return TrajectoryGenerator(
+        history_steps=layout.history_steps,
+        history_dt=layout.history_dt,
+        future_steps=layout.future_steps,
+        future_dt=layout.future_dt,
         backbone=backbone,
         noise_dim=noise_dim,
         history_hidden=history_hidden,
@@ -123,6 +129,8 @@ class SCGAN(GANModel):
         critic_head: ``"full"`` (a convolution over the whole last feature map, DCGAN's; default) or
             ``"pool"`` (global average pooling + linear).
         raster_channels: scene raster channels.
+        time_layout: the data's `TimeLayout` (None: the data's via the command line, else the paper's);
+            the critic rasterizes every future point (one channel each with ``critic_occupancy="per_step"``).
     """
 
     def __init__(
@@ -148,11 +156,13 @@ class SCGAN(GANModel):
         critic_state_channels: int = 16,
         critic_head: Literal["full", "pool"] = "full",
         raster_channels: int = 3,
+        time_layout: TimeLayout | None = None,
     ) -> None:
         geometry = raster_geometry(height, width, resolution, origin)
+        layout = time_layout or PAPER_LAYOUT
         super().__init__(
             generator=_generator(noise_dim, backbone, generator_history_hidden, generator_decoder_hidden, raster_channels,
-                                 generator_output, generator_noise_injection),
+                                 generator_output, generator_noise_injection, layout),
             critic=SceneCompliantCritic(
                 geometry=geometry,
                 sigma=sigma,
@@ -166,9 +176,12 @@ class SCGAN(GANModel):
                 backbone=critic_backbone,
                 raster_channels=raster_channels,
                 head=critic_head,
+                history_steps=layout.history_steps,
+                future_steps=layout.future_steps,
             ),
         )
         self.geometry = geometry
+        self.time_layout = layout
 
 
 class BaselineGAN(GANModel):
@@ -188,6 +201,7 @@ class BaselineGAN(GANModel):
         critic_scene_base_channels, critic_scene_num_blocks, critic_norm: the DCGAN scene encoder.
         critic_scene_head: ``"full"`` (default) or ``"pool"``, as `SCGAN`'s ``critic_head``.
         raster_channels: scene raster channels.
+        time_layout: the data's `TimeLayout`, as `SCGAN`'s.
     """
 
     def __init__(
@@ -212,14 +226,16 @@ class BaselineGAN(GANModel):
         critic_norm: Norm2d = "layer",
         critic_scene_head: Literal["full", "pool"] = "full",
         raster_channels: int = 3,
+        time_layout: TimeLayout | None = None,
     ) -> None:
         kinds = ("no_scene", "concat_scene", "lstm_no_scene", "lstm_concat_scene")
         if critic_type not in kinds:
             raise ValueError(f"BaselineGAN: critic_type must be one of {kinds}, got {critic_type!r}")
         geometry = raster_geometry(height, width, resolution, origin)
+        layout = time_layout or PAPER_LAYOUT
         super().__init__(
             generator=_generator(noise_dim, backbone, generator_history_hidden, generator_decoder_hidden, raster_channels,
-                                 generator_output, generator_noise_injection),
+                                 generator_output, generator_noise_injection, layout),
             critic=TrajectoryCritic(
                 trajectory_encoder="lstm" if critic_type.startswith("lstm_") else "mlp",
                 use_scene=critic_type.endswith("concat_scene"),
@@ -233,10 +249,13 @@ class BaselineGAN(GANModel):
                 raster_channels=raster_channels,
                 geometry=geometry,
                 scene_head=critic_scene_head,
+                history_steps=layout.history_steps,
+                future_steps=layout.future_steps,
             ),
         )
         self.critic_type = critic_type
         self.geometry = geometry
+        self.time_layout = layout
 
 
 # ---------------------------------------------------------------------- zoo names

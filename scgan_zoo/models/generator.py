@@ -27,7 +27,7 @@ from torch import nn
 
 from scgan_zoo.batch import Batch
 from scgan_zoo.models.backbones import TimmEncoder, history_feature_dim, history_features
-from scgan_zoo.models.constant_velocity import FUTURE_DT, extrapolate, future_times
+from scgan_zoo.models.constant_velocity import FUTURE_DT, TRACK_DT, extrapolate, future_times
 from scgan_zoo.models.layers import NoiseDecoder, NoiseInjection, mlp
 from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 
@@ -70,6 +70,7 @@ class TrajectoryGenerator(nn.Module):
         future_steps: int = FUTURE_STEPS,
         history_steps: int = HISTORY_STEPS,
         state_dim: int = STATE_DIM,
+        history_dt: float = TRACK_DT,
     ) -> None:
         super().__init__()
         if noise_dim < 0:
@@ -82,6 +83,7 @@ class TrajectoryGenerator(nn.Module):
         self.noise_dim = noise_dim
         self.future_steps = future_steps
         self.history_steps = history_steps
+        self.history_dt = float(history_dt)
         self.state_dim = state_dim
         self.use_scene = use_scene
         self.scene_encoder = (
@@ -119,7 +121,8 @@ class TrajectoryGenerator(nn.Module):
         """The constant-velocity extrapolation ``[B, T, 2]`` the residual is added to (None for ``absolute``)."""
         if self.output == "absolute":
             return None
-        return extrapolate(*batch.require("history", "history_valid", by=type(self).__name__), self.times)
+        return extrapolate(*batch.require("history", "history_valid", by=type(self).__name__), self.times,
+                           self.history_dt)
 
     def forward(self, batch: Batch, num_samples: int = 1, noise: torch.Tensor | None = None) -> torch.Tensor:
         """``K`` trajectories per actor ``[B, K, T, 2]`` (actor frame, metres).

@@ -106,7 +106,7 @@ from scgan_zoo.checks import check_positive
 from scgan_zoo.models.gan import GANModel
 from scgan_zoo.models.layers import mlp, plain_lstm_cell
 from scgan_zoo.models.registry import register_model
-from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE
+from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE, PAPER_LAYOUT, TimeLayout
 
 TRACK_DT = 0.1  # s between 10 Hz track steps (history)
 FUTURE_DT = FUTURE_STRIDE * TRACK_DT  # s between future points (2 Hz)
@@ -236,9 +236,7 @@ class SocialLSTM(nn.Module):
         hidden_dim: LSTM hidden size.
         grid_size: cells per side of the social pooling grid.
         neighborhood_size: side of the pooling grid (m), centred on each agent.
-        future_steps: predicted points (2 Hz).
-        history_dt: seconds between history rows.
-        future_dt: seconds between future points.
+        time_layout: the data's `TimeLayout` (None: the paper's); the model predicts its future points.
     """
 
     def __init__(
@@ -247,11 +245,13 @@ class SocialLSTM(nn.Module):
         hidden_dim: int = 128,
         grid_size: int = 8,
         neighborhood_size: float = 32.0,
-        future_steps: int = FUTURE_STEPS,
-        history_dt: float = TRACK_DT,
-        future_dt: float = FUTURE_DT,
+        time_layout: TimeLayout | None = None,
     ) -> None:
         super().__init__()
+        self.time_layout = time_layout or PAPER_LAYOUT
+        future_steps, history_dt, future_dt = (
+            self.time_layout.future_steps, self.time_layout.history_dt, self.time_layout.future_dt
+        )
         check_positive(
             "SocialLSTM", embedding_dim=embedding_dim, hidden_dim=hidden_dim, grid_size=grid_size,
             neighborhood_size=neighborhood_size, future_steps=future_steps, history_dt=history_dt,
@@ -382,7 +382,8 @@ class SocialGANGenerator(nn.Module):
         pool_mlp_dim: hidden size of the pooling module's MLP.
         noise_dim: Gaussian noise entries of the decoder's initial state (0 = deterministic).
         pool_every_timestep: also pool the decoder states at every future step (joint roll-out).
-        future_steps, history_dt, future_dt: as in `SocialLSTM`.
+        future_steps, history_dt, future_dt: the data's time layout (points; seconds between history rows and
+            between future points).
     """
 
     def __init__(
@@ -555,7 +556,7 @@ class SocialGAN(GANModel):
         embedding_dim, encoder_hidden_dim, decoder_hidden_dim, mlp_dim, bottleneck_dim,
             pool_mlp_dim, noise_dim, pool_every_timestep: generator (see `SocialGANGenerator`).
         critic_embedding_dim, critic_hidden_dim, critic_mlp_dim: critic (see `SocialGANCritic`).
-        future_steps, history_dt, future_dt: time layout of the data.
+        time_layout: the data's `TimeLayout` (None: the paper's).
     """
 
     def __init__(
@@ -571,10 +572,10 @@ class SocialGAN(GANModel):
         critic_embedding_dim: int = 16,
         critic_hidden_dim: int = 64,
         critic_mlp_dim: int = 64,
-        future_steps: int = FUTURE_STEPS,
-        history_dt: float = TRACK_DT,
-        future_dt: float = FUTURE_DT,
+        time_layout: TimeLayout | None = None,
     ) -> None:
+        layout = time_layout or PAPER_LAYOUT
+        future_steps, history_dt, future_dt = layout.future_steps, layout.history_dt, layout.future_dt
         super().__init__(
             generator=SocialGANGenerator(
                 embedding_dim=embedding_dim,
@@ -597,6 +598,7 @@ class SocialGAN(GANModel):
                 future_dt=future_dt,
             ),
         )
+        self.time_layout = layout
 
 
 # ---------------------------------------------------------------------- zoo names

@@ -69,8 +69,15 @@ class ForecastTask(LightningModule):
         self.log(f"{prefix}min20_over_mean3", ratio, on_step=False, on_epoch=True, sync_dist=True)
 
     def _check_geometry(self, batch: Batch) -> None:
-        """Fail clearly if the data's raster (its size, and its geometry when the batch carries one) is not
-        the model's."""
+        """Fail clearly if the data's time layout or raster (its size, and its geometry when the batch carries
+        one) is not the model's."""
+        model_layout = getattr(self.model, "time_layout", None)
+        if model_layout is not None and batch.time_layout is not None and batch.time_layout != model_layout:
+            raise ValueError(
+                f"{type(self).__name__}: the data's time layout ({batch.time_layout}) differs from the model's "
+                f"({model_layout}); set the model's time_layout to the dataset's (see its manifest.json) or leave "
+                "it null in the config to take the data's"
+            )
         model_geometry = getattr(self.model, "geometry", None)
         if model_geometry is None:
             return

@@ -4,11 +4,13 @@ import numpy as np
 import pytest
 import shapely
 
-from scgan_zoo.data.samples import FUTURE_OFFSETS, HISTORY_OFFSETS, SampleBuilder, eligible_targets
+from scgan_zoo.data.samples import SampleBuilder, eligible_targets
 from scgan_zoo.geometry import RasterGeometry, world_to_actor
 from scgan_zoo.scene import HEADING, V, X, Y
-from scgan_zoo.schema import SampleConfig
+from scgan_zoo.schema import PAPER_LAYOUT, SampleConfig
 from scgan_zoo.sources.synthetic import generate_scene
+
+HISTORY_OFFSETS, FUTURE_OFFSETS = PAPER_LAYOUT.track_offsets(0.1)
 
 CONFIG = SampleConfig(
     raster=RasterGeometry(60, 60, 1.0, (10, 30)),
@@ -134,3 +136,25 @@ def test_time_indexing_is_the_papers():
     # history: now and 0.4 s back at 10 Hz; future: 0.5 s .. 4 s at 2 Hz (written out, not derived)
     assert HISTORY_OFFSETS.tolist() == [-4, -3, -2, -1, 0]
     assert FUTURE_OFFSETS.tolist() == [5, 10, 15, 20, 25, 30, 35, 40]
+
+
+def test_samples_follow_the_configured_time_layout():
+    from scgan_zoo.schema import TimeLayout
+
+    layout = TimeLayout(history_steps=3, history_dt=0.2, future_steps=4, future_dt=1.0)
+    cfg = SampleConfig(raster=CONFIG.raster, drivable_field=CONFIG.drivable_field, max_neighbors=2, time_layout=layout)
+    scene = generate_scene(seed=4)
+    tr = scene.tracks
+    pairs = eligible_targets(scene, cfg, time_stride=25)
+    assert pairs
+    builder = SampleBuilder(scene, cfg)
+    for a, t in pairs[:3]:
+        s = builder.build(a, t)
+        assert s["history"].shape == (3, 6) and s["future"].shape == (4, 2) and s["neighbors"].shape == (2, 3, 6)
+        assert s["meta"]["time_layout"] == layout.to_dict()
+        origin, h = tr.states[a, t, [X, Y]], float(tr.states[a, t, HEADING])
+        # rows t-4, t-2, t of the 10 Hz track; points t+10, t+20, t+30, t+40 (written out, not derived)
+        np.testing.assert_allclose(s["future"], world_to_actor(tr.states[a, [t + 10, t + 20, t + 30, t + 40]][:, [X, Y]],
+                                                               origin, h), atol=1e-4)
+        np.testing.assert_allclose(s["history"][:, [X, Y]], world_to_actor(tr.states[a, [t - 4, t - 2, t]][:, [X, Y]],
+                                                                           origin, h), atol=1e-4)
