@@ -16,7 +16,8 @@ from typing import Any
 
 from jsonargparse import ActionConfigFile, ArgumentParser
 
-DATA_HELP = "Write datasets as WebDataset shards: `data synth` (built-in synthetic world), `data av2` (Argoverse 2)."
+DATA_HELP = ("Write datasets as WebDataset shards: `data synth` (built-in synthetic world), `data av2` (Argoverse 2), "
+             "`data ethucy` (ETH/UCY pedestrians).")
 
 
 def _data_parser() -> ArgumentParser:
@@ -42,6 +43,16 @@ def _data_parser() -> ArgumentParser:
 
     av2.add_class_arguments(Av2DatasetConfig, nested_key=None, as_group=False)
     sub.add_subcommand("av2", av2, help="convert Argoverse 2 motion-forecasting scenarios")
+
+    eth = ArgumentParser(description="Convert the ETH/UCY leave-one-out folders (<scene>/{train,val,test}/*.txt) into "
+                         "shards of Social-GAN windows; a root holding several scene folders gives OUT/<scene> each.")
+    eth.add_argument("--config", action=ActionConfigFile)
+    eth.add_argument("--root", type=Path, required=True, help="one scene folder, or the folder of the scene folders")
+    eth.add_argument("--out", type=Path, required=True, help="output folder")
+    from scgan_zoo.data.build import EthUcyDatasetConfig
+
+    eth.add_class_arguments(EthUcyDatasetConfig, nested_key=None, as_group=False)
+    sub.add_subcommand("ethucy", eth, help="convert the ETH/UCY pedestrian benchmark")
     return parser
 
 
@@ -67,6 +78,20 @@ def data_main(argv: list[str]) -> None:
         from scgan_zoo.data.build import SynthDatasetConfig, write_synthetic_dataset
 
         manifest = write_synthetic_dataset(out, SynthDatasetConfig(**args), progress=print)
+    elif src == "ethucy":
+        from scgan_zoo.data.build import EthUcyDatasetConfig, write_eth_ucy_dataset
+
+        root = Path(args.pop("root"))
+        config = EthUcyDatasetConfig(**args)
+        scenes = [root] if any((root / s).is_dir() for s in ("train", "val", "test")) else sorted(
+            p for p in root.iterdir() if p.is_dir() and any((p / s).is_dir() for s in ("train", "val", "test")))
+        if not scenes:
+            raise SystemExit(f"{root}: neither a scene folder (train/val/test) nor a folder of scene folders")
+        for scene in scenes:
+            dest = out if scene == root else out / scene.name
+            manifest = write_eth_ucy_dataset(scene, dest, config, progress=print)
+            print(f"wrote {dest}: samples per split {({k: v['samples'] for k, v in manifest['splits'].items()})}")
+        return
     else:
         from scgan_zoo.data.build import Av2DatasetConfig, write_av2_dataset
 

@@ -30,6 +30,19 @@ def av2_sample() -> Path:
     return AV2_SAMPLE
 
 
+ETH_UCY = Path(
+    os.environ.get("SCGAN_ZOO_ETH_UCY", Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "eth_ucy")
+).resolve()
+
+
+@pytest.fixture
+def eth_ucy() -> Path:
+    """The shared ETH/UCY leave-one-out folders; skips only when they are absent."""
+    if not ETH_UCY.is_dir():
+        pytest.skip(f"ETH/UCY data not found at {ETH_UCY} (set SCGAN_ZOO_ETH_UCY)")
+    return ETH_UCY
+
+
 def random_batch(*args: Any, **kwargs: Any) -> Batch:
     """`random_batch_dict` as a `Batch`."""
     return Batch.from_dict(random_batch_dict(*args, **kwargs))

@@ -9,7 +9,7 @@ from typing import Any, Literal
 from scgan_zoo.data.shards import WriteConfig, write_dataset
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.scene import Scene
-from scgan_zoo.schema import PAPER_LAYOUT, SampleConfig, TimeLayout, default_drivable_field
+from scgan_zoo.schema import ETH_UCY_LAYOUT, PAPER_LAYOUT, SampleConfig, TimeLayout, default_drivable_field
 
 
 def split_counts(n: int, val_fraction: float, test_fraction: float) -> tuple[int, int, int]:
@@ -207,4 +207,69 @@ def write_av2_dataset(root: Path, out: Path, config: Av2DatasetConfig, progress=
     return write_dataset(Path(out), refs, Av2SceneLoader(), wc, source, workers=config.workers, progress=progress)
 
 
-__all__ = ["Av2DatasetConfig", "write_av2_dataset", "SynthDatasetConfig", "write_synthetic_dataset", "split_counts", "default_drivable_field"]
+@dataclass
+class EthUcyDatasetConfig:
+    """What `write_eth_ucy_dataset` writes from one ETH/UCY leave-one-out scene folder
+    (``<scene>/{train,val,test}/*.txt``): the Social-GAN windows (`scgan_zoo.data.windows`).
+
+    Args:
+        history_steps, history_dt, future_steps, future_dt: the `TimeLayout` (the benchmark's 8 observed
+            and 12 predicted steps, 0.4 s apart, by default).
+        max_neighbors: the window's other agents kept per sample (nearest first; zero-padded).
+        raster_height, raster_width: the blank raster's size (there is no map; a small one keeps shards
+            small, scene-encoding models still get an input of the shape they expect).
+        scenes_per_shard: files whose samples go into one shard.
+        time_stride: keep every n-th window (1 = every window, the benchmark's).
+        workers: processes converting in parallel (0 or 1: in this process).
+        skip_bad: drop and count bad lines (see `scgan_zoo.sources.eth_ucy`) instead of stopping.
+    """
+
+    history_steps: int = ETH_UCY_LAYOUT.history_steps
+    history_dt: float = ETH_UCY_LAYOUT.history_dt
+    future_steps: int = ETH_UCY_LAYOUT.future_steps
+    future_dt: float = ETH_UCY_LAYOUT.future_dt
+    max_neighbors: int = 64
+    raster_height: int = 8
+    raster_width: int = 8
+    scenes_per_shard: int = 1
+    time_stride: int = 1
+    workers: int = 0
+    skip_bad: bool = False
+
+    def sample_config(self) -> SampleConfig:
+        return SampleConfig(
+            raster=RasterGeometry(self.raster_height, self.raster_width, 1.0, (0, self.raster_width // 2)),
+            drivable_field=RasterGeometry(2, 2, 1.0, (0, 1)),  # no map: a minimal +inf field
+            max_neighbors=self.max_neighbors, min_speed=0.0, target_types=("pedestrian",),
+            history_fade=False,
+            time_layout=TimeLayout(self.history_steps, self.history_dt, self.future_steps, self.future_dt),
+        )
+
+
+class EthUcySceneLoader:
+    """Picklable ``txt path -> (Scene, counts of dropped lines)`` for the process pool."""
+
+    def __init__(self, skip_bad: bool = False) -> None:
+        self.skip_bad = skip_bad
+
+    def __call__(self, ref: str) -> tuple[Scene, dict[str, int]]:
+        from scgan_zoo.sources.eth_ucy import read_eth_ucy
+
+        scene, report = read_eth_ucy(Path(ref), skip_bad=self.skip_bad)
+        return scene, dict(report.dropped)
+
+
+def write_eth_ucy_dataset(root: Path, out: Path, config: EthUcyDatasetConfig, progress=None) -> dict[str, Any]:
+    """Convert (or resume converting) one ETH/UCY leave-one-out scene folder into shards at ``out``."""
+    from scgan_zoo.sources.eth_ucy import find_split_files
+
+    root = Path(root).resolve()
+    refs = {split: [str(p) for p in paths] for split, paths in find_split_files(root).items()}
+    wc = WriteConfig(sample=config.sample_config(), scenes_per_shard=config.scenes_per_shard,
+                     time_stride=config.time_stride, skip_bad=config.skip_bad, samples="windows")
+    source = {"kind": "eth_ucy", "root": str(root), "scene": root.name, "files": {k: len(v) for k, v in refs.items()}}
+    return write_dataset(Path(out), refs, EthUcySceneLoader(config.skip_bad), wc, source, workers=config.workers,
+                         progress=progress)
+
+
+__all__ = ["Av2DatasetConfig", "write_av2_dataset", "EthUcyDatasetConfig", "write_eth_ucy_dataset", "SynthDatasetConfig", "write_synthetic_dataset", "split_counts", "default_drivable_field"]

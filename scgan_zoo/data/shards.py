@@ -173,6 +173,7 @@ class WriteConfig:
     scenes_per_shard: int = 8
     time_stride: int = 1
     skip_bad: bool = False
+    samples: str = "map"  # "map": `SampleBuilder` (maps, moving targets); "windows": `WindowSampleBuilder` (crowds)
 
 
 SceneLoader = Callable[[Any], "Scene | tuple[Scene, dict[str, int]]"]
@@ -192,6 +193,7 @@ def plan_shards(refs_by_split: dict[str, Sequence[Any]], scenes_per_shard: int) 
 def _run_job(job: ShardJob, out: str, load_scene: SceneLoader, cfg: WriteConfig) -> dict[str, Any]:
     """Worker: build and write one shard (top level so that it pickles for process pools)."""
     from scgan_zoo.data.samples import SampleBuilder, eligible_targets
+    from scgan_zoo.data.windows import WindowSampleBuilder
 
     folder = Path(out) / job.split
     tar_path, json_path = folder / f"{job.name}.tar", folder / f"{job.name}.json"
@@ -207,8 +209,12 @@ def _run_job(job: ShardJob, out: str, load_scene: SceneLoader, cfg: WriteConfig)
                     scene, repairs = scene
                     for k, v in repairs.items():
                         stats["repairs"][k] = stats["repairs"].get(k, 0) + v
-                builder = SampleBuilder(scene, cfg.sample)
-                targets = eligible_targets(scene, cfg.sample, cfg.time_stride)
+                if cfg.samples == "windows":
+                    builder = WindowSampleBuilder(scene, cfg.sample)
+                    targets = builder.targets(cfg.time_stride)
+                else:
+                    builder = SampleBuilder(scene, cfg.sample)
+                    targets = eligible_targets(scene, cfg.sample, cfg.time_stride)
             except Exception as e:  # noqa: BLE001 - reported or re-raised below
                 if not cfg.skip_bad:
                     raise

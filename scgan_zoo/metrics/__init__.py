@@ -1,6 +1,7 @@
 """Trajectory metrics of the SC-GAN paper as torchmetrics metrics (DDP-safe sum/count states).
 
-* `DisplacementError`: ADE / FDE, mean@K or min@K; `SampleSpread`: the samples' diversity.
+* `DisplacementError`: ADE / FDE, mean@K or min@K; `SampleSpread`: the samples' diversity;
+  `WindowMinDisplacementError`: best of K per window, the Social-GAN (ETH/UCY) convention.
 * `OffRoadDistance` (ORD, m) and `OffRoadFalsePositive` (ORFP, %): against the drivable region,
   exact (shapely) or fast (distance-field lookup, default).
 * `paper_metrics()`: the paper's table columns as one `MetricCollection` fed ``(preds, batch)``.
@@ -9,7 +10,12 @@ The math lives in `scgan_zoo.metrics.functional`.
 """
 
 from scgan_zoo.metrics.collection import BatchMetric, paper_metrics
-from scgan_zoo.metrics.displacement import DisplacementError, SampleSpread, sample_spread
+from scgan_zoo.metrics.displacement import (
+    DisplacementError,
+    SampleSpread,
+    WindowMinDisplacementError,
+    sample_spread,
+)
 from scgan_zoo.metrics.functional import BoundaryRefinement, FieldLookup
 from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive
 
@@ -21,6 +27,7 @@ __all__ = [
     "OffRoadDistance",
     "OffRoadFalsePositive",
     "SampleSpread",
+    "WindowMinDisplacementError",
     "paper_metrics",
     "sample_spread",
 ]

@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import hashlib
 from typing import Any
 
 import torch
 from torch import Tensor
 from torchmetrics import Metric
+from torchmetrics.utilities import dim_zero_cat
 
 from scgan_zoo.batch import Batch
-from scgan_zoo.metrics.functional._common import OverSamples, Point, _check_choice
-from scgan_zoo.metrics.functional.displacement import _displacement_compute, _displacement_update
+from scgan_zoo.metrics.functional._common import OverSamples, Point, _check_choice, _mean_compute
+from scgan_zoo.metrics.functional.displacement import (
+    _displacement_compute,
+    _displacement_update,
+    per_sample_errors,
+    window_min_displacement_error,
+)
 
 
 class DisplacementError(Metric):
@@ -64,6 +71,61 @@ class DisplacementError(Metric):
         """``update(preds, batch.future, batch.future_valid)``."""
         args, kwargs = self.batch_inputs(batch)
         self.update(preds, *args, **kwargs)
+
+
+def window_ids(metas: list[dict[str, Any]]) -> Tensor:
+    """``[B]`` int64 ids of the samples' ``meta["window"]`` names, the same in every process (a hash)."""
+    missing = [i for i, m in enumerate(metas) if "window" not in m]
+    if missing or not metas:
+        raise ValueError(
+            "the Social-GAN convention groups by Batch.meta['window'], which these samples do not have (it is "
+            "written by `data ethucy`); use DisplacementError for per-actor best-of-K"
+        )
+    digest = (hashlib.blake2b(str(m["window"]).encode(), digest_size=8).digest() for m in metas)
+    return torch.tensor([int.from_bytes(d, "little", signed=True) for d in digest], dtype=torch.int64)
+
+
+class WindowMinDisplacementError(Metric):
+    """ADE / FDE best of K in the convention of the Social-GAN code (ETH/UCY benchmarks): per window, the sample
+    with the lowest error summed over the window's pedestrians; averaged over pedestrians.
+
+    ``update(preds [B, K, T, 2], target [B, T, 2], windows [B] int, valid [B, T] | None)``; `batch_inputs`
+    reads the windows from ``Batch.meta["window"]``. The per-actor errors are kept (``cat`` states) and
+    grouped in ``compute``, so a window split across batches or DDP ranks is still scored as one.
+
+    Args:
+        point: ``"avg"`` (ADE) or ``"final"`` (FDE).
+    """
+
+    is_differentiable = False
+    higher_is_better = False
+    full_state_update = False
+
+    errors: list[Tensor]
+    windows: list[Tensor]
+
+    def __init__(self, point: Point = "avg", **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        _check_choice("point", point, ("avg", "final"))
+        self.point = point
+        self.add_state("errors", default=[], dist_reduce_fx="cat")
+        self.add_state("windows", default=[], dist_reduce_fx="cat")
+
+    def update(self, preds: Tensor, target: Tensor, windows: Tensor, valid: Tensor | None = None) -> None:
+        errors, counted = per_sample_errors(preds, target, valid, self.point)
+        if windows.shape != (preds.shape[0],):
+            raise ValueError(f"windows must be [B] = [{preds.shape[0]}], got {tuple(windows.shape)}")
+        self.errors.append(errors[counted])
+        self.windows.append(windows.to(errors.device)[counted])
+
+    def compute(self) -> Tensor:
+        errors = dim_zero_cat(self.errors) if self.errors else torch.zeros(0, 1, dtype=torch.float64)
+        windows = dim_zero_cat(self.windows) if self.windows else torch.zeros(0, dtype=torch.int64)
+        return _mean_compute(*window_min_displacement_error(errors, windows))
+
+    def batch_inputs(self, batch: Batch) -> tuple[tuple[Any, ...], dict[str, Any]]:
+        future, valid = batch.require("future", "future_valid", by=type(self).__name__)
+        return (future, window_ids(batch.meta), valid), {}
 
 
 def sample_spread(preds: Tensor) -> Tensor:

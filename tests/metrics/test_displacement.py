@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from scgan_zoo.batch import Batch
-from scgan_zoo.metrics import DisplacementError
+from scgan_zoo.metrics import DisplacementError, WindowMinDisplacementError
 from scgan_zoo.metrics.functional import displacement_error
 
 # One actor, ground truth at the origin, two samples, two timesteps.
@@ -121,3 +121,34 @@ def test_sample_spread_by_hand_and_as_a_metric() -> None:
     metric.update(preds[:1])
     metric.update(preds[1:])
     torch.testing.assert_close(metric.compute(), torch.tensor(0.5, dtype=torch.float64))
+
+
+def test_window_convention_differs_from_per_actor_best_of_k_by_hand():
+    # Two pedestrians of one window, K = 2: each is best in a different sample.
+    target = torch.zeros(2, 1, 2)
+    preds = torch.tensor([[[[1.0, 0.0]], [[3.0, 0.0]]], [[[0.0, 3.0]], [[0.0, 1.0]]]])  # [B=2, K=2, T=1, 2]
+    per_actor = DisplacementError("avg", "min")
+    per_actor.update(preds, target)
+    assert per_actor.compute().item() == pytest.approx(1.0)  # (1 + 1) / 2
+    window = WindowMinDisplacementError("avg")
+    window.update(preds, target, torch.tensor([5, 5]))
+    assert window.compute().item() == pytest.approx(2.0)  # both samples sum to 4, shared: 4 / 2
+    split = WindowMinDisplacementError("avg")  # the window's actors in two updates: scored as one window
+    split.update(preds[:1], target[:1], torch.tensor([5]))
+    split.update(preds[1:], target[1:], torch.tensor([5]))
+    assert split.compute().item() == pytest.approx(2.0)
+    apart = WindowMinDisplacementError("final")  # one actor per window: the per-actor minimum again
+    apart.update(preds, target, torch.tensor([5, 6]))
+    assert apart.compute().item() == pytest.approx(1.0)
+
+
+def test_window_convention_reads_the_windows_from_the_batch():
+    target = torch.zeros(2, 1, 2)
+    preds = torch.tensor([[[[1.0, 0.0]], [[3.0, 0.0]]], [[[0.0, 3.0]], [[0.0, 1.0]]]])
+    batch = Batch(future=target, meta=[{"window": "zara:7"}, {"window": "zara:7"}])
+    m = WindowMinDisplacementError()
+    args, _ = m.batch_inputs(batch)
+    m.update(preds, *args)
+    assert m.compute().item() == pytest.approx(2.0)
+    with pytest.raises(ValueError, match=r"meta\['window'\]"):
+        m.batch_inputs(Batch(future=target, meta=[{}, {}]))

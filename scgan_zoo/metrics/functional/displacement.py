@@ -66,3 +66,40 @@ def displacement_error(
 ) -> Tensor:
     """ADE (``point="avg"``) or FDE (``"final"``) over a batch, mean@K or min@K (see `DisplacementError`)."""
     return _displacement_compute(*_displacement_update(preds, target, valid, point, over_samples))
+
+
+def per_sample_errors(preds: Tensor, target: Tensor, valid: Tensor | None = None, point: Point = "avg") -> tuple[Tensor, Tensor]:
+    """Each sample's ADE (``"avg"``) or FDE (``"final"``) per actor ``[B, K]`` (float64) and whether the
+    actor has an evaluated point ``[B]``."""
+    _check_choice("point", point, ("avg", "final"))
+    mask = _point_mask(_check_trajectories(preds, target, valid), point)
+    err = displacement_errors(preds.double(), target.double())
+    n = mask.sum(-1)
+    return torch.where(mask[:, None], err, 0.0).sum(-1) / n.clamp(min=1)[:, None], n > 0
+
+
+def window_min_displacement_error(
+    errors: Tensor, windows: Tensor
+) -> tuple[Tensor, Tensor]:
+    """Social-GAN's best of K: per window, the sample whose error *summed over the window's actors* is lowest.
+
+    ``errors [N, K]`` per actor and sample (`per_sample_errors`), ``windows [N]`` int ids (the actors of one
+    window share one). Returns ``(sum over windows of that lowest sum [], number of actors [])``; their
+    ratio is the benchmark's ADE/FDE. Unlike the per-actor minimum, all actors of a window must use the
+    same sample.
+
+    >>> errors = torch.tensor([[1.0, 3.0], [3.0, 1.0]], dtype=torch.float64)  # 2 actors of one window, K = 2
+    >>> total, count = window_min_displacement_error(errors, torch.tensor([7, 7]))
+    >>> float(total / count)  # both samples sum to 4: (1 + 3) / 2; the per-actor minimum would give 1
+    2.0
+    >>> total, count = window_min_displacement_error(errors, torch.tensor([7, 8]))  # one actor each
+    >>> float(total / count)
+    1.0
+    """
+    if errors.ndim != 2 or windows.shape != errors.shape[:1]:
+        raise ValueError(f"errors must be [N, K] and windows [N], got {tuple(errors.shape)} and {tuple(windows.shape)}")
+    if not len(windows):
+        return errors.new_zeros(()), torch.zeros((), dtype=torch.int64, device=errors.device)
+    _, group = torch.unique(windows, return_inverse=True)
+    sums = errors.new_zeros(int(group.max()) + 1, errors.shape[1]).index_add_(0, group, errors)  # [W, K]
+    return sums.amin(dim=1).sum(), torch.tensor(len(windows), dtype=torch.int64, device=errors.device)
