@@ -612,3 +612,18 @@ def social_lstm(**kwargs: Any) -> SocialLSTM:
 def social_gan(**kwargs: Any) -> SocialGAN:
     """Social-GAN (Gupta et al. 2018): LSTM encoder-decoder + PoolHiddenNet generator, LSTM critic."""
     return SocialGAN(**kwargs)
+
+
+SGAN_20VP_20 = {"bottleneck_dim": 8, "critic_hidden_dim": 48}
+"""Where the released SGAN-20VP-20 checkpoints differ from `SocialGAN`'s defaults (``--bottleneck_dim 8``,
+``--encoder_h_dim_d 48``; the other network sizes are the defaults). Source: the arguments stored in the
+released checkpoints as a public reproduction lists them; the training settings that go with them
+(BCE loss, Adam 1e-4 / 1e-3, 1 : 1 steps, generator clipping 2.0, variety loss best of 20) are in
+``configs/models/social_gan_20vp20.yaml``. Their critic is sgan's ``d_type='global'`` (pooling over the
+other pedestrians' futures), which the zoo's batches cannot feed: this one is ``'local'``."""
+
+
+@register_model
+def social_gan_20vp20(**kwargs: Any) -> SocialGAN:
+    """Social-GAN as the released SGAN-20VP-20 models: pooling module, bottleneck 8, critic hidden 48."""
+    return SocialGAN(**{**SGAN_20VP_20, **kwargs})

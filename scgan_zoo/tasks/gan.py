@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from lightning.pytorch.cli import OptimizerCallable
@@ -99,6 +99,11 @@ class TrajectoryGAN(ForecastTask):
             of those K (an unbiased draw from the generator; the best sample would not be one).
         eval_samples: samples per actor in validation/test (the metrics need >= 20).
         predict_samples: samples per actor returned by `predict_step`.
+        adversarial_loss: ``"wasserstein"`` (WGAN-GP, the zoo's default for every GAN) or ``"bce"`` (the
+            standard GAN loss on logits with Social-GAN's label noise, `losses.bce_critic_loss`; set
+            ``gradient_penalty_weight: 0`` with it, as Social-GAN).
+        generator_clip_norm: clip the generator's gradient norm to this before each step (Social-GAN's
+            ``clipping_threshold_g``); None = no clipping.
     """
 
     def __init__(
@@ -113,8 +118,14 @@ class TrajectoryGAN(ForecastTask):
         variety_samples: int = 3,
         eval_samples: int = 20,
         predict_samples: int = 20,
+        adversarial_loss: Literal["wasserstein", "bce"] = "wasserstein",
+        generator_clip_norm: float | None = None,
     ) -> None:
         super().__init__()
+        if adversarial_loss not in ("wasserstein", "bce"):
+            raise ValueError(f"TrajectoryGAN: adversarial_loss must be 'wasserstein' or 'bce', got {adversarial_loss!r}")
+        if generator_clip_norm is not None and not generator_clip_norm > 0:
+            raise ValueError(f"TrajectoryGAN: generator_clip_norm must be > 0 or None, got {generator_clip_norm}")
         if model is None:
             raise ValueError(
                 "TrajectoryGAN: `model` is required (a zoo name or an nn.Module); a checkpoint saved from a "
@@ -156,9 +167,10 @@ class TrajectoryGAN(ForecastTask):
     def configure_losses(self) -> None:
         """The loss functions (override to change the adversarial objective; the gradient penalty's must
         take ``return_norm=True`` and then return ``(penalty, mean gradient norm)``, as `losses.gradient_penalty`)."""
-        self.critic_loss_fn = losses.critic_loss
+        bce = self.hparams.get("adversarial_loss", "wasserstein") == "bce"
+        self.critic_loss_fn = losses.bce_critic_loss if bce else losses.critic_loss
         self.gradient_penalty_fn = losses.gradient_penalty
-        self.generator_loss_fn = losses.generator_loss
+        self.generator_loss_fn = losses.bce_generator_loss if bce else losses.generator_loss
         self.variety_loss_fn = losses.variety_loss
 
     def configure_callbacks(self) -> list[Any]:
@@ -220,7 +232,10 @@ class TrajectoryGAN(ForecastTask):
         self.critic_steps += 1
         B = real.shape[0]
         self.log("train/critic_loss", loss.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
-        self.log("train/wasserstein", -wasserstein.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
+        # WGAN-GP: the critic's estimate of the Wasserstein distance; BCE: the discriminator's cross-entropy
+        name = "train/wasserstein" if self.hparams.get("adversarial_loss", "wasserstein") == "wasserstein" else "train/critic_bce"
+        value = -wasserstein if name == "train/wasserstein" else wasserstein
+        self.log(name, value.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         self.log("train/gradient_penalty", penalty.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         # mean ||dD/d traj|| on the penalty's interpolates: how much the critic's score says about the trajectory
         self.log("train/critic_grad_norm", grad_norm.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
@@ -241,6 +256,9 @@ class TrajectoryGAN(ForecastTask):
             self._check_finite("generator loss", loss)
             optimizer.zero_grad()
             self.manual_backward(loss)
+            if self.hparams.get("generator_clip_norm") is not None:
+                self.clip_gradients(optimizer, gradient_clip_val=self.hparams.generator_clip_norm,
+                                    gradient_clip_algorithm="norm")
             optimizer.step()
         finally:
             self.untoggle_optimizer(optimizer)

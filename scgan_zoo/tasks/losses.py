@@ -1,4 +1,5 @@
-"""Losses of the GAN task (WGAN-GP, Gulrajani et al. 2017; variety loss, Gupta et al. 2018) as plain functions.
+"""Losses of the GAN task (WGAN-GP, Gulrajani et al. 2017; the standard GAN loss and the variety loss as
+Social-GAN, Gupta et al. 2018, trains them) as plain functions.
 
 Every function takes an optional per-sample ``weight [B]`` (1 = use the sample, 0 = ignore it) and
 averages with `weighted_mean`, so a batch whose samples are partly unusable (e.g. a ground-truth future
@@ -11,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 
@@ -36,6 +38,25 @@ def critic_loss(real_scores: Tensor, fake_scores: Tensor, weight: Tensor | None 
 def generator_loss(fake_scores: Tensor, weight: Tensor | None = None) -> Tensor:
     """Wasserstein generator loss ``-E[D(fake)]`` for critic scores ``fake_scores [B]``."""
     return -weighted_mean(fake_scores, weight)
+
+
+def bce_critic_loss(real_scores: Tensor, fake_scores: Tensor, weight: Tensor | None = None) -> Tensor:
+    """The standard GAN discriminator loss on logits, as Social-GAN trains it (sgan ``losses.gan_d_loss``):
+    binary cross-entropy against a target of ``u ~ U(0.7, 1.2)`` for the real trajectories (one draw per
+    batch: label smoothing and noise) and 0 for the generated ones."""
+    target = torch.empty((), device=real_scores.device).uniform_(0.7, 1.2).to(real_scores.dtype)
+    real = F.binary_cross_entropy_with_logits(real_scores, target.expand_as(real_scores), reduction="none")
+    fake = F.binary_cross_entropy_with_logits(fake_scores, torch.zeros_like(fake_scores), reduction="none")
+    return weighted_mean(real, weight) + weighted_mean(fake, weight)
+
+
+def bce_generator_loss(fake_scores: Tensor, weight: Tensor | None = None) -> Tensor:
+    """The non-saturating generator loss on logits (sgan ``losses.gan_g_loss``): binary cross-entropy of the
+    generated trajectories' scores against ``u ~ U(0.7, 1.2)``."""
+    target = torch.empty((), device=fake_scores.device).uniform_(0.7, 1.2).to(fake_scores.dtype)
+    return weighted_mean(
+        F.binary_cross_entropy_with_logits(fake_scores, target.expand_as(fake_scores), reduction="none"), weight
+    )
 
 
 def gradient_penalty(

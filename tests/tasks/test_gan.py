@@ -132,6 +132,29 @@ def test_scgan_l2_adds_weighted_variety_loss_over_three_samples() -> None:
     )
 
 
+def test_bce_objective_and_generator_clipping() -> None:
+    pl.seed_everything(0)
+    task = TrajectoryGAN(TinyGAN(), n_critic=1, gradient_penalty_weight=0.0, adversarial_loss="bce",
+                         generator_clip_norm=1e-3)
+    norms: list[float] = []
+
+    class Norms(Callback):
+        def on_before_optimizer_step(self, trainer, pl_module, optimizer) -> None:
+            if optimizer is pl_module.optimizers()[0].optimizer:  # the generator's step
+                g = [p.grad for p in pl_module.model.generator.parameters() if p.grad is not None]
+                norms.append(float(torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(x) for x in g]))))
+
+    t = trainer(max_steps=2, callbacks=[Norms()])
+    t.fit(task, loader(length=6))
+    m = t.callback_metrics
+    assert "train/critic_bce_step" in m and "train/wasserstein_step" not in m and m["train/critic_loss_step"] > 0
+    assert len(norms) == 2 and max(norms) <= 1e-3 * (1 + 1e-4)  # clipped before every generator step
+    with pytest.raises(ValueError, match="adversarial_loss"):
+        TrajectoryGAN(TinyGAN(), adversarial_loss="hinge")
+    with pytest.raises(ValueError, match="generator_clip_norm"):
+        TrajectoryGAN(TinyGAN(), generator_clip_norm=0.0)
+
+
 def test_unobserved_future_points_are_masked() -> None:
     # Every other sample has NaN at its two unobserved future points: losses must stay finite.
     pl.seed_everything(0)

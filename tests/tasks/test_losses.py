@@ -8,6 +8,8 @@ import pytest
 import torch
 
 from scgan_zoo.tasks.losses import (
+    bce_critic_loss,
+    bce_generator_loss,
     critic_loss,
     displacement_error,
     generator_loss,
@@ -134,3 +136,26 @@ def test_gradient_penalty_returns_the_mean_norm_on_request() -> None:
     torch.testing.assert_close(norm, norms.mean())
     torch.testing.assert_close(gp, ((norms - 1) ** 2).mean())
     assert not norm.requires_grad
+
+
+def test_bce_losses_are_social_gans_with_label_noise() -> None:
+    real, fake = torch.tensor([2.0, -1.0]), torch.tensor([0.5, -3.0])
+    torch.manual_seed(0)
+    d = bce_critic_loss(real, fake)
+    torch.manual_seed(0)
+    u = torch.empty(()).uniform_(0.7, 1.2)
+    assert 0.7 <= u <= 1.2
+
+    def bce(x: torch.Tensor, y: float) -> torch.Tensor:  # -y log s(x) - (1 - y) log(1 - s(x)), by hand
+        s = torch.sigmoid(x)
+        return (-y * torch.log(s) - (1 - y) * torch.log(1 - s)).mean()
+
+    assert d.item() == pytest.approx((bce(real, u.item()) + bce(fake, 0.0)).item(), rel=1e-5)
+    torch.manual_seed(1)
+    g = bce_generator_loss(fake)
+    torch.manual_seed(1)
+    assert g.item() == pytest.approx(bce(fake, torch.empty(()).uniform_(0.7, 1.2).item()).item(), rel=1e-5)
+    w = torch.tensor([1.0, 0.0])  # weights drop a sample from both terms
+    torch.manual_seed(0)
+    assert bce_critic_loss(real, fake, w).item() == pytest.approx((bce(real[:1], u.item()) + bce(fake[:1], 0.0)).item(),
+                                                                   rel=1e-5)
