@@ -43,7 +43,7 @@ TINY_MODEL_ARGS: dict[str, dict[str, Any]] = {
     "SocialLSTM": dict(embedding_dim=8, hidden_dim=12, grid_size=4, neighborhood_size=16.0),
     "ConstantVelocity": {},
 }
-UNTRAINED = {"constant_velocity"}  # evaluated only (ForecastEvaluation): no optimizer, nothing to fit
+UNTRAINED = {"constant_velocity", "linear_fit"}  # evaluated only (ForecastEvaluation): no optimizer, nothing to fit
 # Configs that train a registered model with other task settings: config name -> registered model.
 TRAINING_VARIANTS = {"scgan_l2": "scgan"}
 CONFIG_NAMES = sorted([*list_models(), *TRAINING_VARIANTS])

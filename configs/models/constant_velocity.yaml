@@ -20,6 +20,7 @@ model:
       class_path: scgan_zoo.models.ConstantVelocity
       init_args:
         time_layout: null        # the time layout: null = the data's (data section or manifest)
+        fit: constant_velocity   # or linear (configs/models/linear_fit.yaml)
     eval_samples: 20
     predict_samples: 20
 data:

@@ -39,3 +39,30 @@ def test_registry_entry_has_the_generator_api(make_batch) -> None:
     assert samples.shape == (3, 20, 8, 2)
     assert torch.equal(samples[:, 0], samples[:, 19])
     assert model.generator(batch, noise=torch.zeros(3, 4, 0)).shape == (3, 4, 8, 2)
+
+
+def test_linear_fit_is_the_least_squares_line_by_hand() -> None:
+    from scgan_zoo.models.constant_velocity import line_fit
+
+    # x at t = -0.2, -0.1, 0: (-2.0, -1.2, 0.2); the fit: slope 11 m/s, mean x -1.0 at mean t -0.1 s
+    h = torch.zeros(2, 3, 6)
+    h[:, :, 0] = torch.tensor([-2.0, -1.2, 0.2])
+    h[:, :, 1] = torch.tensor([1.0, 1.0, 1.0])
+    valid = torch.ones(2, 3, dtype=torch.bool)
+    valid[1, :2] = False  # one observed row: no slope, the point itself
+    out = line_fit(h, valid, torch.tensor([0.5, 1.0]), history_dt=0.1)
+    torch.testing.assert_close(out[0], torch.tensor([[-1.0 + 11 * 0.6, 1.0], [-1.0 + 11 * 1.1, 1.0]]))
+    torch.testing.assert_close(out[1], torch.tensor([[0.2, 1.0], [0.2, 1.0]]))
+    none = line_fit(h, torch.zeros(2, 3, dtype=torch.bool), torch.tensor([0.5]), history_dt=0.1)
+    assert torch.equal(none, torch.zeros(2, 1, 2))
+
+
+def test_linear_fit_zoo_model_follows_the_time_layout(make_batch) -> None:
+    from scgan_zoo.models import create_model
+    from scgan_zoo.schema import PAPER_LAYOUT
+
+    model = create_model("linear_fit")
+    assert model.generator.fit == "linear" and model.time_layout == PAPER_LAYOUT
+    batch = make_batch(batch_size=3)
+    out = model(batch, num_samples=4)
+    assert out.shape == (3, 4, 8, 2) and torch.equal(out[:, 0], out[:, 3])

@@ -1,0 +1,38 @@
+# Linear fit (Social-GAN's "Linear" row): the least-squares line through the observed positions, extended
+# over the horizon. Nothing to train: run
+#   python -m scgan_zoo test --config configs/models/linear_fit.yaml [--config configs/data/av2.yaml]
+# (validate and predict work too; fit is refused).
+seed_everything: 0
+trainer:
+  accelerator: auto
+  devices: 1
+  strategy: auto
+  default_root_dir: runs/linear_fit
+  logger: false
+  callbacks:
+    - class_path: scgan_zoo.tasks.PredictionWriter
+      init_args:
+        output_dir: runs/linear_fit/predictions
+        overwrite: true
+model:
+  class_path: scgan_zoo.tasks.ForecastEvaluation
+  init_args:
+    model:
+      class_path: scgan_zoo.models.ConstantVelocity
+      init_args:
+        time_layout: null        # the time layout: null = the data's (data section or manifest)
+        fit: linear
+    eval_samples: 20
+    predict_samples: 20
+data:
+  root: data/synth
+  batch_size: 64
+  num_workers: 4
+  shuffle_buffer: 2000
+  seed: 0
+  synthetic:                     # written to `root` first if it holds no dataset (paper-size rasters)
+    scenes: 2000
+    seed: 0
+    time_stride: 5
+    scenes_per_shard: 8
+    workers: 4
