@@ -15,7 +15,8 @@ turned off, and the strategy is ``auto`` (one device).
 
 Seeds: ``--seeds N`` runs seeds 0 .. N-1 of the models in ``--multi-seed`` (default SC-GAN, SC-GAN-l2 and
 GAN-concat-scene), one seed (0) of the others; tables show the mean over seeds, the CSVs also
-``<column>_std`` (sample standard deviation) and ``seeds``.
+``<column>_std`` (sample standard deviation) and ``seeds``. ``--only-seeds`` runs some of them (one per
+process, to spread the seeds over several processes; the tables then cover the seeds whose runs finished).
 
 Learning-rate search (``--lr-grid``): the paper tuned each model's generator and critic learning rates
 by grid search. Here each GAN is trained with every ``G,C`` pair of the grid for ``--search-steps``
@@ -300,6 +301,12 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int,
     return record
 
 
+def seeds_to_run(config: str, opts: argparse.Namespace) -> list[int]:
+    """Seeds 0 .. ``--seeds`` - 1 for the ``--multi-seed`` models, 0 for the others; only ``--only-seeds``."""
+    seeds = range(opts.seeds) if config in opts.multi_seed else range(1)
+    return [s for s in seeds if opts.only_seeds is None or s in opts.only_seeds]
+
+
 # ---------------------------------------------------------------------- learning-rate search
 def parse_lr_pair(text: str) -> tuple[float, float]:
     """``"G,C"`` (generator, critic) or ``"LR"`` (both) -> ``(G, C)``."""
@@ -527,6 +534,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--steps", type=int, default=50000, help="generator steps per GAN")
     p.add_argument("--seeds", type=int, default=1, help="seeds 0 .. N-1 for the --multi-seed models")
     p.add_argument("--multi-seed", nargs="*", default=["scgan", "scgan_l2", "gan_concat_scene"])
+    p.add_argument("--only-seeds", type=int, nargs="+", default=None,
+                   help="run only these of the seeds (e.g. one seed per process, several processes at once)")
     p.add_argument("--lr-grid", type=parse_lr_pair, nargs="*", default=[],
                    help="'G,C' learning-rate pairs (or one value for both) searched per GAN on the val split")
     p.add_argument("--search-steps", type=int, default=None, help="generator steps of a search trial (default --steps)")
@@ -567,8 +576,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             search = search_learning_rates(config, opts, out)
             atomic_write_text(out / "runs" / "search" / f"{config}.pick.json", json.dumps(search, indent=2) + "\n")
             lrs = search["pick"]
-        seeds = range(opts.seeds) if config in opts.multi_seed else range(1)
-        for seed in seeds:
+        for seed in seeds_to_run(config, opts):
             run_one(config, opts, out / "runs" / f"{config}.seed{seed}.json", seed, opts.steps, lrs)
         write_tables(out, collect(out), opts.tables)  # after every model: a killed script leaves its tables
     results = collect(out)

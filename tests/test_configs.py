@@ -45,7 +45,7 @@ TINY_MODEL_ARGS: dict[str, dict[str, Any]] = {
 }
 UNTRAINED = {"constant_velocity", "linear_fit"}  # evaluated only (ForecastEvaluation): no optimizer, nothing to fit
 # Configs that train a registered model with other task settings: config name -> registered model.
-TRAINING_VARIANTS = {"scgan_l2": "scgan"}
+TRAINING_VARIANTS = {"scgan_l2": "scgan", "social_lstm_eth_ucy": "social_lstm"}
 CONFIG_NAMES = sorted([*list_models(), *TRAINING_VARIANTS])
 TINY_WORLD = {"num_vehicles": [3, 5], "num_pedestrians": [0, 1], "num_cyclists": [0, 0], "num_steps": 70}
 
@@ -134,7 +134,7 @@ def test_config_carries_the_paper_training_settings(name: str) -> None:
         assert cfg["model"]["class_path"] == "scgan_zoo.tasks.ForecastEvaluation"
         assert task["eval_samples"] == 20
         return
-    if name == "social_lstm":
+    if name in ("social_lstm", "social_lstm_eth_ucy"):
         assert cfg["model"]["class_path"] == "scgan_zoo.tasks.SocialLSTMTask"
         assert task["optimizer"] == {"class_path": "torch.optim.RMSprop", "init_args": {"lr": 0.003}}
         assert cfg["trainer"]["gradient_clip_val"] == 10.0

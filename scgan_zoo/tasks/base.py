@@ -12,6 +12,7 @@ from typing import Any
 
 import torch
 from lightning.pytorch import LightningModule
+from lightning.pytorch.utilities import rank_zero_warn
 from torch import Tensor, nn
 from torchmetrics import MetricCollection
 
@@ -53,9 +54,25 @@ class ForecastTask(LightningModule):
 
     def on_validation_epoch_end(self) -> None:
         self._log_diversity_ratio("val/")
+        self._note_missing_regions("val/")
 
     def on_test_epoch_end(self) -> None:
         self._log_diversity_ratio("test/")
+        self._note_missing_regions("test/")
+
+    def _note_missing_regions(self, prefix: str) -> None:
+        """Say (once per split) that the off-road columns are NaN because no evaluated actor had a drivable
+        region (data without a map, e.g. ETH/UCY), rather than leave a reader to guess."""
+        metrics = self.val_metrics if prefix == "val/" else self.test_metrics
+        ord_avg = metrics[f"{prefix}ord_mean3_avg"]
+        noted = self.__dict__.setdefault("_noted_missing_regions", set())
+        if prefix in noted or not ord_avg.update_called or not torch.isnan(ord_avg.compute()).item():
+            return
+        noted.add(prefix)
+        rank_zero_warn(
+            f"{prefix}ord_* and {prefix}orfp_* are NaN: no evaluated actor has a drivable region (data without a "
+            "map, such as ETH/UCY); the off-road metrics skip such actors instead of counting them as on-road"
+        )
 
     def _log_diversity_ratio(self, prefix: str) -> None:
         """``<prefix>min20_over_mean3``: l2 min@20 avg / l2 mean@3 avg (1 = collapsed samples; lower = more

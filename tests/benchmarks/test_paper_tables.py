@@ -68,3 +68,12 @@ def test_claims_compare_means_and_say_what_has_not_run() -> None:
     assert rows["GAN-concat-scene l2_min20_avg < constant velocity's"]["holds"] is False
     assert rows["SC-GAN-l2 l2_min20_avg <= 0.6 x its own l2_mean3_avg"]["holds"] is None
     assert "not run" in paper_tables.claims_markdown(list(rows.values()))
+
+
+def test_only_seeds_picks_from_the_seeds_of_each_model() -> None:
+    opts = argparse.Namespace(seeds=3, multi_seed=["scgan"], only_seeds=None)
+    assert paper_tables.seeds_to_run("scgan", opts) == [0, 1, 2]
+    assert paper_tables.seeds_to_run("gan_no_scene", opts) == [0]
+    opts.only_seeds = [2]
+    assert paper_tables.seeds_to_run("scgan", opts) == [2]
+    assert paper_tables.seeds_to_run("gan_no_scene", opts) == []

@@ -1,0 +1,345 @@
+"""The ETH/UCY pedestrian benchmark (leave-one-out): train each model on a scene's train split, select on its
+val split, test on the held-out scene, and set the results beside the published Social-GAN numbers.
+
+    python benchmarks/eth_ucy.py --root ../shared/data/eth_ucy --data-dir /tmp/eth_ucy \\
+        --scenes eth hotel univ zara1 zara2 --steps 3000 --val-every 500
+
+Per scene, the split folder ``<root>/<scene>`` is converted once with ``python -m scgan_zoo data ethucy``
+into ``<data-dir>/<scene>`` (skipped when its manifest exists). Per scene and model, a run is exactly
+``python -m scgan_zoo fit --config configs/models/<model>.yaml --data.root <data-dir>/<scene> <overrides>``
+(the CLI object from `scgan_zoo.cli.cli_main(args, run=False)`): the budget is ``--steps`` training
+batches (one generator step each for Social-GAN, whose ``n_critic`` is 1; one optimizer step each for
+Social-LSTM), the validation split is scored every ``--val-every`` batches and the checkpoint with the
+lowest validation ``l2_min20_avg`` (per-pedestrian best of 20) is kept: the test split is never looked at
+before the end. ``constant_velocity`` and ``linear_fit`` are only evaluated.
+
+Evaluation (val and test, from the selected checkpoint): 20 samples per pedestrian with the zoo's fixed
+evaluation seeds, scored in the convention of the Social-GAN code (`WindowMinDisplacementError`: per
+window, the sample with the lowest error summed over the window's pedestrians; ADE/FDE averaged over
+pedestrians) and per pedestrian (`DisplacementError` min over 20, the zoo's tables' convention).
+
+Outputs under ``<out>/eth_ucy/`` (written atomically; a finished run's JSON is not redone, a run resumes
+from its last checkpoint in ``--work-dir``):
+
+* ``runs/<scene>.<model>.json``: CLI arguments, steps, the selected checkpoint's step, wall times, data
+  counts, val and test metrics; ``runs/<scene>.<model>.metrics.csv``: the training curves.
+* ``table.md`` / ``table.csv``: ADE / FDE per scene and their mean (best of 20, Social-GAN's convention),
+  the published SGAN-20VP-20 numbers and the gap in percent.
+
+``--export`` copies each scene's selected Social-GAN checkpoint to ``scgan_zoo/weights/`` as
+``social_gan_20vp20.eth_ucy_<scene>.ckpt`` and prints its test metrics measured from that file (JSON).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import importlib.util
+import io
+import json
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("paper_tables", REPO / "benchmarks" / "paper_tables.py")
+paper_tables = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(paper_tables)
+atomic_write_text, yaml_value = paper_tables.atomic_write_text, paper_tables.yaml_value
+copy_training_log, data_counts = paper_tables.copy_training_log, paper_tables.data_counts
+
+SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
+MODELS = ("social_gan_20vp20", "social_lstm_eth_ucy", "constant_velocity", "linear_fit")
+UNTRAINED = {"constant_velocity", "linear_fit"}
+DISPLAY = {"social_gan_20vp20": "Social-GAN (SGAN-20VP-20 settings)", "social_lstm_eth_ucy": "Social-LSTM",
+           "constant_velocity": "Constant velocity", "linear_fit": "Linear"}
+# ADE / FDE (m), best of 20, 12 predicted steps: the SGAN-20VP-20 models released with the Social-GAN code,
+# as ../shared/data/eth_ucy/README.md lists them.
+PUBLISHED_SGAN_20VP_20: dict[str, tuple[float, float]] = {
+    "eth": (0.77, 1.39), "hotel": (0.43, 0.88), "univ": (0.75, 1.50), "zara1": (0.34, 0.68), "zara2": (0.36, 0.73),
+}
+SELECT_METRIC = "l2_min20_avg"  # validation metric of the checkpoint selection (the task logs val/<it>)
+EVAL_SAMPLES = 20
+
+
+# ---------------------------------------------------------------------- data
+def convert_scene(root: Path, data_dir: Path, scene: str, workers: int) -> Path:
+    """``<data_dir>/<scene>``, converted from ``<root>/<scene>`` by ``data ethucy`` unless it holds a dataset."""
+    out = data_dir / scene
+    if (out / "manifest.json").is_file():
+        return out
+    src = root / scene
+    if not (src / "train").is_dir():
+        raise SystemExit(f"--root {root}: no {scene}/train folder (the leave-one-out split folders)")
+    cmd = [sys.executable, "-m", "scgan_zoo", "data", "ethucy", "--root", str(src), "--out", str(out),
+           "--workers", str(workers)]
+    print(f"[{scene}] converting: {' '.join(cmd)}", file=sys.stderr)
+    subprocess.run(cmd, check=True)
+    return out
+
+
+# ---------------------------------------------------------------------- one run
+def run_args(model: str, opts: argparse.Namespace, data_root: Path, work: Path) -> list[str]:
+    """The ``python -m scgan_zoo fit`` arguments of one run."""
+    path = REPO / "configs" / "models" / f"{model}.yaml"
+    args = ["--config", str(path.relative_to(REPO)), "--seed_everything", str(opts.seed)]
+    if model in UNTRAINED:
+        args += ["--trainer.callbacks", "[]", "--trainer.logger", "false", "--trainer.limit_val_batches", "0"]
+    else:
+        last = {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                "init_args": {"dirpath": str(work), "save_last": True, "save_top_k": 0,
+                              "every_n_train_steps": opts.ckpt_every}}
+        best = {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                "init_args": {"dirpath": str(work), "filename": "best", "monitor": f"val/{SELECT_METRIC}",
+                              "mode": "min", "save_top_k": 1, "save_last": False}}
+        logger = {"class_path": "lightning.pytorch.loggers.CSVLogger", "init_args": {"save_dir": str(work), "name": "logs"}}
+        args += ["--trainer.max_steps", str(opts.steps), "--trainer.callbacks", yaml_value([last, best]),
+                 "--trainer.logger", yaml_value(logger), "--trainer.log_every_n_steps", "25",
+                 "--trainer.val_check_interval", str(opts.val_every), "--trainer.check_val_every_n_epoch", "null",
+                 "--trainer.num_sanity_val_steps", "0", "--trainer.limit_val_batches", str(opts.val_batches),
+                 "--data.in_memory", "true"]
+    args += ["--trainer.accelerator", opts.accelerator, "--trainer.devices", "1", "--trainer.strategy", "auto",
+             "--trainer.enable_progress_bar", "false", "--trainer.enable_model_summary", "false",
+             "--trainer.default_root_dir", str(work), "--data.root", str(data_root), "--data.synthetic", "null",
+             "--data.batch_size", str(opts.batch_size), "--data.num_workers", "0", "--data.seed", str(opts.seed)]
+    return args
+
+
+def evaluate(task: Any, dm: Any, split: str, limit_batches: int | None = None) -> dict[str, float]:
+    """ADE/FDE best of 20 in both conventions on ``split`` (``"val"`` or ``"test"``), with the fixed seeds."""
+    from scgan_zoo.metrics import DisplacementError, WindowMinDisplacementError
+    from scgan_zoo.tasks.randomness import seeded_rng, step_seed
+
+    metrics = {"ade": WindowMinDisplacementError("avg"), "fde": WindowMinDisplacementError("final"),
+               "ade_per_actor": DisplacementError("avg", "min"), "fde_per_actor": DisplacementError("final", "min")}
+    loader = dm.val_dataloader() if split == "val" else dm.test_dataloader()
+    task.eval()
+    device = next(iter(task.parameters()), torch.zeros(0)).device
+    windows: set[str] = set()
+    actors = 0
+    with torch.no_grad():
+        for i, batch in enumerate(loader):
+            if limit_batches is not None and i >= limit_batches:
+                break
+            batch = batch.to(device)
+            with seeded_rng(device, step_seed(0, 0, i)):
+                preds = task.sample(batch, EVAL_SAMPLES)
+            for m in metrics.values():
+                args, kwargs = m.batch_inputs(batch)
+                m.update(preds, *args, **kwargs)
+            windows.update(str(m["window"]) for m in batch.meta)
+            actors += preds.shape[0]
+    return {**{k: float(m.compute()) for k, m in metrics.items()}, "windows": len(windows), "pedestrians": actors}
+
+
+def selected_checkpoint(work: Path) -> Path | None:
+    """The best-on-validation checkpoint of a run (``best.ckpt``), None before any validation."""
+    best = work / "best.ckpt"
+    return best if best.is_file() else None
+
+
+def run_one(scene: str, model: str, opts: argparse.Namespace, data_root: Path, out: Path) -> dict[str, Any]:
+    """Fit (resuming), select on val, evaluate val and test; returns the run record (also written to JSON)."""
+    from scgan_zoo.cli import cli_main
+
+    result_path = out / "runs" / f"{scene}.{model}.json"
+    work = opts.work_dir / "eth_ucy" / f"{scene}.{model}"
+    args = run_args(model, opts, data_root, work)
+    if result_path.is_file():
+        old = json.loads(result_path.read_text())
+        if old.get("cli_args") == args:
+            return old
+        raise SystemExit(f"{result_path}: exists from a run with other arguments; delete it or use another --out")
+    torch.set_num_threads(opts.threads)
+    argv, sys.argv = sys.argv, sys.argv[:1]
+    try:
+        cli = cli_main(args, run=False)
+    finally:
+        sys.argv = argv
+    trainer, task, dm = cli.trainer, cli.model, cli.datamodule
+    digest = hashlib.sha1(json.dumps(args).encode()).hexdigest()[:12]
+    final = work / f"final-{digest}.ckpt"
+    fit_s = 0.0
+    if model not in UNTRAINED and not final.is_file():
+        last, stamp = work / "last.ckpt", work / "args.json"
+        if last.is_file() and (not stamp.is_file() or json.loads(stamp.read_text()) != args):
+            raise SystemExit(f"{last}: a checkpoint of a run with other arguments; delete {work}")
+        atomic_write_text(stamp, json.dumps(args) + "\n")
+        resume = str(last) if last.is_file() else None
+        print(f"[{scene}.{model}] fit{' (resumed)' if resume else ''}: {' '.join(args)}", file=sys.stderr)
+        t0 = time.perf_counter()
+        trainer.fit(task, datamodule=dm, ckpt_path=resume)
+        fit_s = time.perf_counter() - t0
+        trainer.save_checkpoint(final.with_suffix(".ckpt.tmp"))
+        final.with_suffix(".ckpt.tmp").replace(final)
+    chosen, selected_step = None, None
+    if model not in UNTRAINED:
+        chosen = selected_checkpoint(work) or final
+        ckpt = torch.load(chosen, map_location="cpu", weights_only=False)
+        selected_step = int(ckpt.get("global_step", -1))
+        task = type(task).load_from_checkpoint(chosen, map_location="cpu")
+    t0 = time.perf_counter()
+    results = {split: evaluate(task, dm, split) for split in ("val", "test")}
+    eval_s = time.perf_counter() - t0
+    log_rows = copy_training_log(work, result_path.with_suffix(".metrics.csv")) if model not in UNTRAINED else 0
+    record = {
+        "scene": scene, "model": model, "config": f"configs/models/{model}.yaml", "task": type(task).__name__,
+        "cli_args": args, "command": "python -m scgan_zoo fit " + " ".join(args), "seed": opts.seed,
+        "training_batches": None if model in UNTRAINED else opts.steps,
+        "selected_checkpoint": str(chosen) if chosen else None, "selected_step": selected_step,
+        "selection": None if model in UNTRAINED else f"lowest val/{SELECT_METRIC} every {opts.val_every} batches",
+        "batch_size": opts.batch_size, "data_root": str(data_root), "data_counts": data_counts(data_root),
+        "fit_seconds": round(fit_s, 2), "eval_seconds": round(eval_s, 2),
+        "training_log": result_path.with_suffix(".metrics.csv").name if log_rows else None,
+        "val_metrics": results["val"], "metrics": results["test"],
+        "environment": {"torch": torch.__version__, "python": platform.python_version(),
+                        "machine": platform.machine(), "threads": opts.threads, "accelerator": opts.accelerator},
+        "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    atomic_write_text(result_path, json.dumps(record, indent=2) + "\n")
+    return record
+
+
+# ---------------------------------------------------------------------- tables
+def gap_percent(ours: float, published: float) -> float:
+    """``100 (ours - published) / published``: positive = worse than published."""
+    return 100.0 * (ours - published) / published
+
+
+def collect(out: Path) -> dict[tuple[str, str], dict[str, Any]]:
+    runs = {}
+    for f in sorted((out / "runs").glob("*.json")):
+        r = json.loads(f.read_text())
+        runs[(r["scene"], r["model"])] = r
+    return runs
+
+
+def write_tables(out: Path, runs: dict[tuple[str, str], dict[str, Any]], scenes: list[str], models: list[str]) -> None:
+    """``table.md`` (models x scenes, ADE / FDE, their mean, the published SGAN-20VP-20 row and the gap of
+    ours) and ``table.csv`` (one row per scene and model)."""
+    def cell(r: dict[str, Any] | None) -> str:
+        return f"{r['metrics']['ade']:.2f} / {r['metrics']['fde']:.2f}" if r else "n/a"
+
+    def mean_cell(values: list[tuple[float, float]]) -> str:
+        if len(values) != len(scenes):
+            return "n/a"
+        return f"{sum(a for a, _ in values) / len(values):.2f} / {sum(f for _, f in values) / len(values):.2f}"
+
+    head = ["Model", *(s.upper() for s in scenes), "AVG"]
+    lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+    for m in models:
+        rs = [runs.get((s, m)) for s in scenes]
+        vals = [(r["metrics"]["ade"], r["metrics"]["fde"]) for r in rs if r]
+        lines.append(f"| {DISPLAY.get(m, m)} | " + " | ".join(cell(r) for r in rs) + f" | {mean_cell(vals)} |")
+    pub = [PUBLISHED_SGAN_20VP_20[s] for s in scenes]
+    lines.append("| SGAN-20VP-20 (published) | " + " | ".join(f"{a:.2f} / {f:.2f}" for a, f in pub)
+                 + f" | {mean_cell(pub)} |")
+    gaps = []
+    for s in scenes:
+        r = runs.get((s, "social_gan_20vp20"))
+        a, f = PUBLISHED_SGAN_20VP_20[s]
+        gaps.append(f"{gap_percent(r['metrics']['ade'], a):+.0f}% / {gap_percent(r['metrics']['fde'], f):+.0f}%"
+                    if r else "n/a")
+    lines.append("| gap of ours to published | " + " | ".join(gaps) + " | |")
+    budget = sorted({r["training_batches"] for r in runs.values() if r.get("training_batches")})
+    text = ("### ETH/UCY (leave-one-out), ADE / FDE (m), best of 20, Social-GAN's convention\n\n"
+            "Per window, the sample with the lowest error summed over its pedestrians, then averaged over "
+            "pedestrians (`WindowMinDisplacementError`); 8 observed and 12 predicted steps at 0.4 s. Trained "
+            f"models: {', '.join(map(str, budget)) or '-'} training batches of 64 windows' pedestrians, the "
+            f"checkpoint with the lowest validation `{SELECT_METRIC}` (per-pedestrian best of 20). Gap: "
+            "100 (ours - published) / published. Per-run records: `runs/<scene>.<model>.json`.\n\n"
+            + "\n".join(lines) + "\n")
+    atomic_write_text(out / "table.md", text)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["scene", "model", "ade", "fde", "ade_per_actor", "fde_per_actor", "windows", "pedestrians",
+                "published_sgan_20vp20_ade", "published_sgan_20vp20_fde", "ade_gap_pct", "fde_gap_pct",
+                "training_batches", "selected_step"])
+    for s in scenes:
+        for m in models:
+            r = runs.get((s, m))
+            if not r:
+                continue
+            mt, (pa, pf) = r["metrics"], PUBLISHED_SGAN_20VP_20[s]
+            w.writerow([s, m, *(f"{mt[k]:.4f}" for k in ("ade", "fde", "ade_per_actor", "fde_per_actor")),
+                        mt["windows"], mt["pedestrians"], pa, pf, f"{gap_percent(mt['ade'], pa):.1f}",
+                        f"{gap_percent(mt['fde'], pf):.1f}", r.get("training_batches") or "",
+                        "" if r.get("selected_step") is None else r["selected_step"]])
+    atomic_write_text(out / "table.csv", buf.getvalue())
+
+
+# ---------------------------------------------------------------------- export
+def export(scene: str, out: Path, data_root: Path) -> dict[str, Any]:
+    """Copy the scene's selected Social-GAN checkpoint into the zoo and measure its test metrics from the file."""
+    from scgan_zoo.tasks import TrajectoryGAN
+    from scgan_zoo.zoo import WEIGHTS_DIR, export_checkpoint
+
+    r = json.loads((out / "runs" / f"{scene}.social_gan_20vp20.json").read_text())
+    src = Path(r["selected_checkpoint"] or "")
+    if not src.is_file():
+        raise SystemExit(f"--export {scene}: the selected checkpoint {src} is gone (another machine's work dir?)")
+    name = f"social_gan_20vp20.eth_ucy_{scene}"
+    dest = WEIGHTS_DIR / f"{name}.ckpt"
+    sha = export_checkpoint(src, dest)
+    argv, sys.argv = sys.argv, sys.argv[:1]
+    try:
+        from scgan_zoo.cli import cli_main
+
+        dm = cli_main(r["cli_args"], run=False).datamodule
+    finally:
+        sys.argv = argv
+    task = TrajectoryGAN.load_from_checkpoint(dest, map_location="cpu")
+    return {"name": name, "file": dest.name, "sha256": sha, "selected_step": r["selected_step"],
+            "test_metrics_from_file": {k: round(v, 4) if isinstance(v, float) else v
+                                       for k, v in evaluate(task, dm, "test").items()}}
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--root", type=Path, default=REPO.parent / "shared" / "data" / "eth_ucy",
+                   help="the folder of the leave-one-out scene folders (<scene>/{train,val,test}/*.txt)")
+    p.add_argument("--data-dir", type=Path, required=True, help="converted datasets, one folder per scene")
+    p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
+    p.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "scgan_zoo_eth_ucy",
+                   help="checkpoints (a run resumes from its last one)")
+    p.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
+    p.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
+    p.add_argument("--steps", type=int, default=9012, help="training batches per trained model (SGAN-20VP-20: 9012)")
+    p.add_argument("--val-every", type=int, default=1000, help="training batches between validations (selection)")
+    p.add_argument("--val-batches", type=float, default=1.0,
+                   help="validation batches per validation during fit (a fraction or a count; 1.0 = all)")
+    p.add_argument("--ckpt-every", type=int, default=250, help="training batches between resumable checkpoints")
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1, help="processes of the one-time conversion")
+    p.add_argument("--accelerator", default="cpu")
+    p.add_argument("--report-only", action="store_true", help="run nothing: rewrite the tables from the records")
+    p.add_argument("--export", action="store_true", help="copy each scene's Social-GAN checkpoint into the zoo")
+    opts = p.parse_args(argv)
+    if opts.val_batches > 1:
+        opts.val_batches = int(opts.val_batches)
+    out = opts.out / "eth_ucy"
+    for scene in [] if opts.report_only else opts.scenes:
+        data_root = convert_scene(opts.root, opts.data_dir, scene, opts.workers)
+        for model in opts.models:
+            run_one(scene, model, opts, data_root, out)
+            write_tables(out, collect(out), list(SCENES), list(MODELS))  # a killed script leaves its tables
+    runs = collect(out)
+    write_tables(out, runs, list(SCENES), list(MODELS))
+    exported = [export(s, out, opts.data_dir / s) for s in opts.scenes] if opts.export else []
+    summary = {f"{s}.{m}": {k: round(r["metrics"][k], 4) for k in ("ade", "fde", "ade_per_actor", "fde_per_actor")}
+               for (s, m), r in sorted(runs.items())}
+    print(json.dumps({"out": str(out), "runs": summary, "exported": exported}, indent=2))
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,60 @@
+"""benchmarks/eth_ucy.py end to end on a tiny leave-one-out folder: conversion, fit with selection on val,
+both conventions on test, the records, the table beside the published numbers, and a resumed rerun."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+_spec = importlib.util.spec_from_file_location("eth_ucy_benchmark", REPO / "benchmarks" / "eth_ucy.py")
+eth_ucy = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(eth_ucy)
+
+
+def _walkers(start: int, n_frames: int = 24, peds: int = 3) -> str:
+    """``peds`` pedestrians walking +x at 1.25 m/s, 1 m apart (tab-separated ``frame ped x y``)."""
+    rows = [f"{start + 10 * k}\t{p + 1}\t{0.5 * k:.2f}\t{float(p):.2f}" for k in range(n_frames) for p in range(peds)]
+    return "\n".join(rows) + "\n"
+
+
+def test_gap_is_relative_to_the_published_number() -> None:
+    assert eth_ucy.gap_percent(0.88, 0.80) == pytest.approx(10.0)
+    assert eth_ucy.gap_percent(0.72, 0.80) == pytest.approx(-10.0)
+
+
+def test_benchmark_end_to_end_on_a_tiny_scene(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    for split, start in (("train", 0), ("val", 1000), ("test", 2000)):
+        (tmp_path / "raw" / "eth" / split).mkdir(parents=True)
+        (tmp_path / "raw" / "eth" / split / f"{split}.txt").write_text(_walkers(start))
+    argv = ["--root", str(tmp_path / "raw"), "--data-dir", str(tmp_path / "data"), "--out", str(tmp_path / "res"),
+            "--work-dir", str(tmp_path / "work"), "--scenes", "eth", "--steps", "4", "--val-every", "2",
+            "--ckpt-every", "2", "--batch-size", "6", "--models", "social_gan_20vp20", "constant_velocity"]
+    eth_ucy.main(argv)
+    out = tmp_path / "res" / "eth_ucy"
+    gan = json.loads((out / "runs" / "eth.social_gan_20vp20.json").read_text())
+    cv = json.loads((out / "runs" / "eth.constant_velocity.json").read_text())
+    # 24 frames, windows of 20 sliding by one: 5 windows of 3 pedestrians per split
+    assert (gan["metrics"]["windows"], gan["metrics"]["pedestrians"]) == (5, 15)
+    assert gan["selected_step"] in (2, 4) and Path(gan["selected_checkpoint"]).name == "best.ckpt"
+    assert gan["training_batches"] == 4 and cv["training_batches"] is None
+    # constant velocity is exact on walkers at constant speed; best of the window <= ... per pedestrian
+    assert cv["metrics"]["ade"] == pytest.approx(0.0, abs=1e-5) and cv["metrics"]["fde"] == pytest.approx(0.0, abs=1e-5)
+    assert gan["metrics"]["ade_per_actor"] <= gan["metrics"]["ade"] + 1e-9
+    rows = list(csv.DictReader((out / "table.csv").open()))
+    by_model = {r["model"]: r for r in rows}
+    assert set(by_model) == {"social_gan_20vp20", "constant_velocity"}
+    g = by_model["social_gan_20vp20"]
+    assert float(g["ade_gap_pct"]) == pytest.approx(100 * (float(g["ade"]) - 0.77) / 0.77, abs=0.06)
+    table = (out / "table.md").read_text()
+    assert "| SGAN-20VP-20 (published) | 0.77 / 1.39 |" in table and "gap of ours to published" in table
+    # a rerun with the same arguments reads the records and trains nothing
+    before = (out / "runs" / "eth.social_gan_20vp20.json").read_text()
+    capsys.readouterr()
+    summary = eth_ucy.main(argv)
+    assert (out / "runs" / "eth.social_gan_20vp20.json").read_text() == before
+    assert "fit" not in capsys.readouterr().err and summary["eth.constant_velocity"]["ade"] == pytest.approx(0, abs=1e-5)
