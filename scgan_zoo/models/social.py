@@ -117,12 +117,19 @@ _LOG_2PI = 1.8378770664093453
 def agent_tracks(batch: Batch) -> tuple[Tensor, Tensor]:
     """Target + neighbour history positions ``[B, 1+N, S, 2]`` and flags ``[B, 1+N, S]``.
 
-    Agent 0 is the target (``history``/``history_valid``), agents 1..N the ``neighbors`` rows.
-    Invalid entries are zeroed so padding content never reaches the models.
+    Agent 0 is the target (``history``/``history_valid``), agents 1..N the ``neighbors`` rows that are
+    observed somewhere in the batch (N <= the batch's neighbour rows). Invalid entries are zeroed so
+    padding content never reaches the models.
     """
     hist, hist_valid, nbrs, nbrs_valid = batch.require(
         "history", "history_valid", "neighbors", "neighbors_valid", by="the Social models"
     )
+    # Neighbour rows unobserved in the whole batch (padding) are dropped: they reach no agent (pooling is
+    # over present agents), and the models' pairwise terms grow with the square of the agent count.
+    observed = nbrs_valid.any(dim=2).any(dim=0)
+    if not bool(observed.all()):
+        keep = observed.nonzero().squeeze(1)
+        nbrs, nbrs_valid = nbrs.index_select(1, keep), nbrs_valid.index_select(1, keep)
     pos = torch.cat((hist[:, None, :, :2], nbrs[..., :2]), dim=1)
     valid = torch.cat((hist_valid[:, None], nbrs_valid), dim=1)
     return torch.where(valid[..., None], pos, torch.zeros_like(pos)), valid
@@ -183,7 +190,8 @@ def social_grid_cells(rel: Tensor, neighborhood_size: float, grid_size: int) -> 
 
 
 def social_tensor(pos: Tensor, hidden: Tensor, present: Tensor, neighborhood_size: float, grid_size: int) -> Tensor:
-    """Social-LSTM's pooled hidden-state tensor (paper eq. 1).
+    """Social-LSTM's pooled hidden-state tensor (paper eq. 1), dense (the model embeds it with
+    `embedded_social_tensor`, which this form checks).
 
     ``pos [B, A, 2]``, ``hidden [B, A, H]``, ``present [B, A]`` -> ``[B, A, grid_size**2, H]``:
     entry ``(i, c)`` is the sum of ``hidden[j]`` over present agents ``j != i`` whose position
@@ -196,6 +204,29 @@ def social_tensor(pos: Tensor, hidden: Tensor, present: Tensor, neighborhood_siz
     mask = inside & present[:, :, None] & present[:, None, :] & not_self
     onehot = F.one_hot(cell, grid_size * grid_size).to(hidden.dtype) * mask[..., None].to(hidden.dtype)
     return torch.einsum("bijc,bjh->bich", onehot, hidden)
+
+
+def embedded_social_tensor(
+    pos: Tensor, hidden: Tensor, present: Tensor, neighborhood_size: float, grid_size: int, embedding: nn.Linear
+) -> Tensor:
+    """``embedding(social_tensor(...).flatten(2))`` ``[B, A, E]``, computed from the occupied cells only.
+
+    Equal to the dense form (up to the order of the sums) but its cost follows the number of
+    (agent, neighbour-in-grid) pairs instead of ``B A^2 grid_size^2 H``: rows without a neighbour in their
+    grid get ``embedding``'s bias (the embedding of a zero tensor) without a matrix product.
+    """
+    B, A, H = hidden.shape
+    G2 = grid_size * grid_size
+    rel = pos[:, None, :, :] - pos[:, :, None, :]  # [B, i, j, 2] = p_j - p_i
+    cell, inside = social_grid_cells(rel, neighborhood_size, grid_size)
+    not_self = ~torch.eye(A, dtype=torch.bool, device=pos.device)
+    b, i, j = (inside & present[:, :, None] & present[:, None, :] & not_self).nonzero(as_tuple=True)
+    rows, row_of_pair = torch.unique(b * A + i, return_inverse=True)  # occupied rows of [B * A]
+    pooled = hidden.new_zeros(rows.numel() * G2, H).index_add(0, row_of_pair * G2 + cell[b, i, j], hidden[b, j])
+    embedded = embedding(pooled.view(rows.numel(), G2 * H))  # [R, E]
+    E = embedding.out_features
+    base = embedding.bias if embedding.bias is not None else hidden.new_zeros(E)
+    return base.expand(B * A, E).index_copy(0, rows, embedded).view(B, A, E)
 
 
 def bivariate_gaussian_nll(x: Tensor, mu: Tensor, sigma: Tensor, rho: Tensor) -> Tensor:
@@ -271,10 +302,8 @@ class SocialLSTM(nn.Module):
 
     def _step(self, vel: Tensor, pos: Tensor, present: Tensor, update: Tensor, h: Tensor, c: Tensor):
         """LSTM step of all agents ``[B, A, ...]``: input velocity, pooling at ``pos`` over ``h_{t-1}``."""
-        pooled = social_tensor(pos, h, present, self.neighborhood_size, self.grid_size)
-        x = torch.cat(
-            (F.relu(self.input_embedding(vel)), F.relu(self.tensor_embedding(pooled.flatten(2)))), dim=-1
-        )
+        pooled = embedded_social_tensor(pos, h, present, self.neighborhood_size, self.grid_size, self.tensor_embedding)
+        x = torch.cat((F.relu(self.input_embedding(vel)), F.relu(pooled)), dim=-1)
         return _lstm_step(self.cell, x, h, c, update)
 
     def _gaussian(self, h: Tensor) -> tuple[Tensor, Tensor, Tensor]:

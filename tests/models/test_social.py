@@ -19,7 +19,9 @@ from scgan_zoo.models.social import (
     SocialGANCritic,
     SocialGANGenerator,
     SocialLSTM,
+    agent_tracks,
     bivariate_gaussian_nll,
+    embedded_social_tensor,
     masked_velocities,
     sample_bivariate_gaussian,
     social_grid_cells,
@@ -115,6 +117,35 @@ def test_social_tensor_sums_hidden_states_per_cell():
     expected[0, 1, 10] = 0
     expected[0, 2] = 0
     torch.testing.assert_close(t, expected)
+
+
+def test_embedded_social_tensor_is_the_dense_embedding_with_its_gradients():
+    g = torch.Generator().manual_seed(0)
+    B, A, H, grid = 3, 6, 5, 4
+    pos = torch.rand(B, A, 2, generator=g) * 10  # some pairs inside the 8 m grid, some outside
+    hidden = torch.randn(B, A, H, generator=g, requires_grad=True)
+    present = torch.rand(B, A, generator=g) > 0.3
+    embedding = torch.nn.Linear(grid * grid * H, 7)
+    weight = torch.randn(B, A, 7, generator=g)
+    dense = embedding(social_tensor(pos, hidden, present, 8.0, grid).flatten(2))
+    dense_grads = torch.autograd.grad((dense * weight).sum(), (hidden, embedding.weight, embedding.bias))
+    sparse = embedded_social_tensor(pos, hidden, present, 8.0, grid, embedding)
+    sparse_grads = torch.autograd.grad((sparse * weight).sum(), (hidden, embedding.weight, embedding.bias))
+    torch.testing.assert_close(sparse, dense)
+    for a, b in zip(sparse_grads, dense_grads, strict=True):
+        torch.testing.assert_close(a, b)
+    far = embedded_social_tensor(pos * 100, hidden, present, 8.0, grid, embedding)  # nobody in any grid
+    torch.testing.assert_close(far, embedding.bias.expand(B, A, 7))
+
+
+def test_agent_tracks_drop_the_batchs_padding_rows_only():
+    batch = random_batch(2, max_neighbors=4, seed=3)
+    batch.neighbors_valid.zero_()
+    batch.neighbors_valid[1, 2, -1] = True  # neighbour row 2 observed once, in the second sample
+    pos, valid = agent_tracks(batch)
+    assert pos.shape[1] == valid.shape[1] == 2  # the target and row 2
+    torch.testing.assert_close(pos[1, 1, -1], batch.neighbors[1, 2, -1, :2])
+    assert not valid[0, 1].any() and valid[1, 1].sum() == 1
 
 
 def test_masked_velocities_bridge_gaps():
