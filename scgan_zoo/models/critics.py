@@ -111,8 +111,14 @@ class SceneCompliantCritic(nn.Module):
         future_steps: int = FUTURE_STEPS,
         history_steps: int = HISTORY_STEPS,
         state_dim: int = STATE_DIM,
+        future_stride: int = 1,
     ) -> None:
         super().__init__()
+        if future_stride < 1 or future_steps % future_stride:
+            raise ValueError(
+                f"SceneCompliantCritic: future_stride must be >= 1 and divide future_steps ({future_steps}) so the "
+                f"last point is seen, got {future_stride}"
+            )
         if head not in ("full", "pool"):
             raise ValueError(f"SceneCompliantCritic: head must be 'full' or 'pool', got {head!r}")
         if occupancy not in ("per_step", "max"):
@@ -130,10 +136,12 @@ class SceneCompliantCritic(nn.Module):
         self.encoder_type = encoder
         self.raster_channels = raster_channels
         self.future_steps = future_steps
+        self.future_stride = future_stride
+        self.seen_steps = future_steps // future_stride
         self.rasterizer = TrajectoryRasterizer(geometry, sigma=sigma)
         self.occupancy_scale = 2.0 * math.pi * sigma**2  # Gaussian density peak -> 1
         self.state_embed = nn.Linear(history_feature_dim(history_steps, state_dim), state_channels)
-        in_chans = (raster_channels if use_scene else 0) + (future_steps if occupancy == "per_step" else 1)
+        in_chans = (raster_channels if use_scene else 0) + (self.seen_steps if occupancy == "per_step" else 1)
         self.in_chans = in_chans
         hw = (geometry.height, geometry.width)
         if encoder == "dcgan":
@@ -159,8 +167,10 @@ class SceneCompliantCritic(nn.Module):
         return receptive_field(*parts, self.head)
 
     def input_stack(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
-        """The image the CNN sees before the states are fused: ``[B, in_chans, H, W]``."""
-        occ = self.rasterizer(traj) * self.occupancy_scale  # [B, T, H, W]
+        """The image the CNN sees before the states are fused: ``[B, in_chans, H, W]``; the trajectory's
+        points ``future_stride - 1, 2 future_stride - 1, ..., T - 1`` are rasterized."""
+        seen = traj[:, self.future_stride - 1 :: self.future_stride]
+        occ = self.rasterizer(seen) * self.occupancy_scale  # [B, T / future_stride, H, W]
         if self.occupancy == "max":
             occ = occ.amax(dim=1, keepdim=True)
         if not self.use_scene:

@@ -128,9 +128,13 @@ class SCGAN(GANModel):
         critic_state_channels: channels of the tiled past-state embedding.
         critic_head: ``"full"`` (a convolution over the whole last feature map, DCGAN's; default) or
             ``"pool"`` (global average pooling + linear).
+        critic_future_stride: the critic rasterizes every n-th future point, ending at the last (1 = every
+            point, the paper's; e.g. 10 for the AV2 benchmark's 60 points at 10 Hz: the 1 Hz points). Must
+            divide the layout's future steps.
         raster_channels: scene raster channels.
         time_layout: the data's `TimeLayout` (None: the data's via the command line, else the paper's);
-            the critic rasterizes every future point (one channel each with ``critic_occupancy="per_step"``).
+            the critic sees ``future_steps / critic_future_stride`` points (one channel each with
+            ``critic_occupancy="per_step"``).
     """
 
     def __init__(
@@ -155,6 +159,7 @@ class SCGAN(GANModel):
         critic_norm: Norm2d = "layer",
         critic_state_channels: int = 16,
         critic_head: Literal["full", "pool"] = "full",
+        critic_future_stride: int = 1,
         raster_channels: int = 3,
         time_layout: TimeLayout | None = None,
     ) -> None:
@@ -178,6 +183,7 @@ class SCGAN(GANModel):
                 head=critic_head,
                 history_steps=layout.history_steps,
                 future_steps=layout.future_steps,
+                future_stride=critic_future_stride,
             ),
         )
         self.geometry = geometry

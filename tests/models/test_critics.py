@@ -178,6 +178,20 @@ def test_sc_critic_gradient_wrt_traj_pulls_each_point(make_batch) -> None:
     assert (traj.grad.norm(dim=-1) > 0).all()  # every point of every sample gets a gradient
 
 
+def test_future_stride_rasterizes_every_nth_point_ending_at_the_last(make_batch) -> None:
+    torch.manual_seed(0)
+    batch = make_batch(batch_size=2)
+    full, strided = sc_critic(), sc_critic(future_stride=2)
+    assert (strided.in_chans, strided.seen_steps) == (3 + FUTURE_STEPS // 2, FUTURE_STEPS // 2)
+    traj = batch.future.clone().requires_grad_(True)
+    torch.testing.assert_close(strided.input_stack(batch, traj)[:, 3:], full.input_stack(batch, traj)[:, 3 + 1 :: 2])
+    strided(batch, traj).sum().backward()
+    seen = traj.grad.norm(dim=-1) > 0  # [B, T]: the critic's signal reaches the points it sees only
+    assert seen[:, 1::2].all() and not seen[:, 0::2].any()
+    with pytest.raises(ValueError, match="divide future_steps"):
+        sc_critic(future_stride=3)  # 8 points: the last one would not be seen
+
+
 def test_plain_lstm_matches_torch_lstm() -> None:
     torch.manual_seed(0)
     ours = PlainLSTM(5, 7)
