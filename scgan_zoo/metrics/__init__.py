@@ -5,6 +5,8 @@
 * `OffRoadDistance` (ORD, m) and `OffRoadFalsePositive` (ORFP, %): against the drivable region,
   exact (shapely) or fast (distance-field lookup, default).
 * `paper_metrics()`: the paper's table columns as one `MetricCollection` fed ``(preds, batch)``.
+* `ForecastingMetrics` / `leaderboard_metrics()`: minADE_K, minFDE_K, miss rate and brier-minFDE_K over
+  K weighted modes (the Argoverse 2 leaderboard's convention; `scgan_zoo.models.modes` makes the modes).
 
 The math lives in `scgan_zoo.metrics.functional`.
 """
@@ -16,6 +18,7 @@ from scgan_zoo.metrics.displacement import (
     WindowMinDisplacementError,
     sample_spread,
 )
+from scgan_zoo.metrics.forecasting import ForecastingMetrics, leaderboard_metrics, leaderboard_names
 from scgan_zoo.metrics.functional import BoundaryRefinement, FieldLookup
 from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive
 
@@ -24,10 +27,13 @@ __all__ = [
     "DisplacementError",
     "BoundaryRefinement",
     "FieldLookup",
+    "ForecastingMetrics",
     "OffRoadDistance",
     "OffRoadFalsePositive",
     "SampleSpread",
     "WindowMinDisplacementError",
+    "leaderboard_metrics",
+    "leaderboard_names",
     "paper_metrics",
     "sample_spread",
 ]

@@ -11,6 +11,7 @@ import torch.multiprocessing as mp
 
 from scgan_zoo.batch import Batch
 from scgan_zoo.metrics import DisplacementError, OffRoadDistance, OffRoadFalsePositive, paper_metrics
+from scgan_zoo.metrics.forecasting import leaderboard_metrics, leaderboard_names
 from tests.metrics.test_collection import _batch
 
 # Unequal shards (4 actors vs 1) so that averaging per-rank means would give a different value.
@@ -36,6 +37,11 @@ def _evaluate(preds: torch.Tensor, batch: Batch) -> dict[str, float]:
     collection = paper_metrics()
     collection.update(preds, batch)
     values.update({f"paper/{k}": v.item() for k, v in collection.compute().items()})
+    # the samples as weighted modes (probabilities from the first coordinate, fixed per actor)
+    probs = torch.softmax(preds[:, :, 0, 0].double(), dim=1).float()
+    board = leaderboard_metrics()
+    board.update(preds, probs, batch.future, batch.future_valid)
+    values.update({f"leaderboard/{k}": v for k, v in leaderboard_names(board.compute()).items()})
     return values
 
 
