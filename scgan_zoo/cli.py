@@ -3,7 +3,8 @@
 The training commands are one `LightningCLI` call bound to `scgan_zoo.tasks.ForecastTask`: the model is
 any of its subclasses given by ``class_path`` in the config (``scgan_zoo.tasks.TrajectoryGAN``,
 ``scgan_zoo.tasks.SocialLSTMTask``, ``scgan_zoo.tasks.ForecastEvaluation``),
-the data is `TrajectoryDataModule`. ``data synth`` / ``data av2`` write WebDataset shards.
+the data is `TrajectoryDataModule`. ``data synth`` / ``data av2`` / ``data ethucy`` write WebDataset shards;
+``score`` scores an Argoverse 2 submission file.
 """
 
 from __future__ import annotations
@@ -204,10 +205,30 @@ def quiet_lightning() -> None:
     warnings.filterwarnings("ignore", message="Your `IterableDataset` has `__len__` defined")
 
 
+def score_main(argv: list[str]) -> None:
+    """``score --predictions FILE --root DIR``: an Argoverse 2 submission scored against the scenarios' focal
+    tracks (leaderboard metrics at K = 1 and 6, printed as JSON)."""
+    import json
+
+    from scgan_zoo.tasks.submission import SubmissionError, score_submission
+
+    parser = ArgumentParser(prog="python -m scgan_zoo score", description=score_main.__doc__)
+    parser.add_argument("--predictions", type=Path, required=True, help="the submission parquet file")
+    parser.add_argument("--root", type=Path, required=True, help="the Argoverse 2 folder of its scenarios")
+    parser.add_argument("--k", type=int, nargs="+", default=[1, 6], help="numbers of modes scored")
+    cfg = parser.parse_args(argv)
+    try:
+        print(json.dumps(score_submission(cfg.predictions, cfg.root, tuple(cfg.k)), indent=2))
+    except SubmissionError as e:
+        raise SystemExit(f"score: {e}") from e
+
+
 def main(argv: list[str] | None = None) -> None:
     quiet_lightning()
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] == "data":
         data_main(args[1:])
+    elif args and args[0] == "score":
+        score_main(args[1:])
     else:
         cli_main(argv)

@@ -19,7 +19,8 @@ as the schema stores an empty region) and decodes a polygon only for its exact f
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
@@ -38,6 +39,7 @@ from scgan_zoo.metrics.functional.offroad import (
     _offroad_false_positive_update,
 )
 from scgan_zoo.metrics.functional.regions import RegionInput
+from scgan_zoo.render.drivable import STATUSES
 
 
 class _OffRoadMetric(Metric):
@@ -46,26 +48,40 @@ class _OffRoadMetric(Metric):
     higher_is_better = False
 
     def __init__(
-        self, point: Point = "avg", path: Path = "fast", lookup: FieldLookup | None = None, **kwargs: Any
+        self, point: Point = "avg", path: Path = "fast", lookup: FieldLookup | None = None,
+        statuses: Sequence[str] | None = None, **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
         _check_choice("point", point, ("avg", "final"))
         _check_choice("path", path, ("exact", "fast"))
         if lookup is not None and not isinstance(lookup, FieldLookup):
             raise TypeError(f"lookup must be a FieldLookup or None, got {type(lookup).__name__}")
+        unknown = sorted(set(statuses or ()) - set(STATUSES))
+        if unknown:
+            raise ValueError(f"statuses must be among {STATUSES}, got {unknown}")
         self.point = point
         self.path = path
         self.lookup = lookup
+        self.statuses = tuple(statuses) if statuses is not None else None
 
     def batch_inputs(self, batch: Batch) -> tuple[tuple[Any, ...], dict[str, Any]]:
         """The ``update`` arguments after ``preds`` taken from a `Batch`: ``(args, kwargs)``."""
         by = type(self).__name__
         future, valid, regions = batch.require("future", "future_valid", "drivable", by=by)
-        kwargs: dict[str, Any] = {"drivable_wkb": regions.wkb}
+        wkb, dist = regions.wkb, regions.dist
+        if self.statuses is not None:  # the other actors count as having no region: they are skipped
+            if not batch.meta or any("drivable_status" not in m for m in batch.meta):
+                raise ValueError(f"{by}(statuses=...) reads Batch.meta['drivable_status'], which these samples lack")
+            keep = [m["drivable_status"] in self.statuses for m in batch.meta]
+            wkb = [w if k else b"" for w, k in zip(wkb, keep, strict=True)]
+            if dist is not None:
+                kept = torch.tensor(keep, device=dist.device)[:, None, None]
+                dist = torch.where(kept, dist, torch.full_like(dist, math.inf))
+        kwargs: dict[str, Any] = {"drivable_wkb": wkb}
         if self.path == "fast":
-            if regions.dist is None:
+            if dist is None:
                 raise ValueError(f"{by}(path='fast') reads Batch.drivable.dist, which this batch does not have")
-            kwargs["drivable_dist"] = regions.dist
+            kwargs["drivable_dist"] = dist
             kwargs["field_geometry"] = regions.geometry
             kwargs["refinement"] = BoundaryRefinement.from_regions(regions)
         return (future, valid), kwargs
@@ -90,15 +106,18 @@ class OffRoadDistance(_OffRoadMetric):
         path: ``"fast"`` (distance-field lookup, default) or ``"exact"`` (shapely, the reference).
         lookup: when the fast path trusts the field (`scgan_zoo.metrics.functional.FieldLookup`;
             None = its defaults).
+        statuses: count only actors whose ``meta["drivable_status"]`` is one of these (e.g.
+            ``("lane_graph",)``: regions found on the lane graph, no fallback); None = every actor with a region.
     """
 
     total: Tensor
     count: Tensor
 
     def __init__(
-        self, point: Point = "avg", path: Path = "fast", lookup: FieldLookup | None = None, **kwargs: Any
+        self, point: Point = "avg", path: Path = "fast", lookup: FieldLookup | None = None,
+        statuses: Sequence[str] | None = None, **kwargs: Any,
     ) -> None:
-        super().__init__(point, path, lookup, **kwargs)
+        super().__init__(point, path, lookup, statuses, **kwargs)
         self.add_state("total", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
 
@@ -137,7 +156,7 @@ class OffRoadFalsePositive(_OffRoadMetric):
         point: ``"avg"`` or ``"final"``.
         path: ``"fast"`` (default) or ``"exact"``.
         tolerance: metres; distances up to this count as on-road (default 0).
-        lookup: as for `OffRoadDistance`.
+        lookup, statuses: as for `OffRoadDistance`.
     """
 
     off: Tensor
@@ -149,9 +168,10 @@ class OffRoadFalsePositive(_OffRoadMetric):
         path: Path = "fast",
         tolerance: float = 0.0,
         lookup: FieldLookup | None = None,
+        statuses: Sequence[str] | None = None,
         **kwargs: Any,
     ) -> None:
-        super().__init__(point, path, lookup, **kwargs)
+        super().__init__(point, path, lookup, statuses, **kwargs)
         if not tolerance >= 0:
             raise ValueError(f"tolerance must be >= 0 metres, got {tolerance}")
         self.tolerance = float(tolerance)

@@ -114,3 +114,22 @@ def test_public_functions_equal_the_metric_classes():
     assert offroad_false_positive_rate(
         preds, batch.future, d.wkb, batch.future_valid, path="exact", tolerance=0.5
     ).item() == pytest.approx(orfp.compute().item())
+
+
+@pytest.mark.parametrize("path", ["fast", "exact"])
+def test_statuses_restrict_the_offroad_metrics_to_those_regions(path: str) -> None:
+    preds, batch = _batch(B=3)
+    statuses = ["nearest_lane", "lane_graph", "empty"]
+    batch = Batch.from_dict({**batch.to_dict(), "meta": [{**m, "drivable_status": s}
+                                                         for m, s in zip(batch.meta, statuses, strict=True)]})
+    for metric in (OffRoadDistance, OffRoadFalsePositive):
+        only = metric("avg", path, statuses=("lane_graph",))
+        only.update_from_batch(preds, batch)
+        ref = metric("avg", path)
+        ref.update_from_batch(preds[1:2], batch[1:2])  # the one lane-graph actor alone
+        assert only.compute().item() == pytest.approx(ref.compute().item())
+        every = metric("avg", path)
+        every.update_from_batch(preds, batch)
+        assert every.compute().item() != pytest.approx(ref.compute().item())
+    with pytest.raises(ValueError, match="statuses must be among"):
+        OffRoadDistance(statuses=("lane",))

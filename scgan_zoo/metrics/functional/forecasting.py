@@ -73,3 +73,19 @@ def forecasting_metrics(
     ``valid [B, T]``; ``k <= M``."""
     sums, count = _forecasting_update(modes, probs, target, valid, k, miss_threshold)
     return {key: _mean_compute(v, count) for key, v in sums.items()}
+
+
+def drivable_area_compliance(inside: Tensor) -> Tensor:
+    """Argoverse's DAC: the share of modes whose every point lies in the map's drivable area.
+
+    ``inside [B, K, T]`` bool (point t of mode k of actor b is in the drivable area) -> scalar in [0, 1],
+    over all B * K modes, unweighted by probability.
+
+    >>> inside = torch.tensor([[[True, True], [True, False]]])  # mode 1 leaves the road at its 2nd point
+    >>> float(drivable_area_compliance(inside))
+    0.5
+    """
+    if inside.ndim != 3:
+        raise ValueError(f"inside must be [B, K, T], got {tuple(inside.shape)}")
+    return inside.all(dim=-1).double().mean()
+
