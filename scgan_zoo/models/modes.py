@@ -80,10 +80,11 @@ def samples_to_modes(
             moved = torch.einsum("bnk,bnd->bkd", onehot, ends) / size.clamp_min(1)[..., None]
             centres = torch.where(size[..., None] > 0, moved, centres)  # an empty cluster keeps its centre
         labels = _assign(ends, centres)
-        onehot = torch.nn.functional.one_hot(labels, k).to(samples.dtype)
+        onehot = torch.nn.functional.one_hot(labels, k).double()
         size = onehot.sum(1)
-        mean = torch.einsum("bnk,bntd->bktd", onehot, samples) / size.clamp_min(1)[..., None, None]
-        modes = torch.where(size[..., None, None] > 0, mean, samples[rows, picks])
+        # in float64, so that a cluster of identical samples has exactly that sample as its mode
+        mean = (torch.einsum("bnk,bntd->bktd", onehot, samples.double()) / size.clamp_min(1)[..., None, None])
+        modes = torch.where(size[..., None, None] > 0, mean.to(samples.dtype), samples[rows, picks])
     probs = torch.nn.functional.one_hot(labels, k).sum(1).to(samples.dtype) / N  # [B, k]
     order = probs.argsort(dim=1, descending=True, stable=True)
     return modes[rows, order], probs.gather(1, order)

@@ -18,21 +18,33 @@ from torchmetrics import MetricCollection
 
 from scgan_zoo.batch import Batch
 from scgan_zoo.checks import check_counts
-from scgan_zoo.metrics import paper_metrics
+from scgan_zoo.metrics import leaderboard_metrics, leaderboard_names, paper_metrics
 from scgan_zoo.models import create_model
+from scgan_zoo.models.modes import samples_to_modes
 from scgan_zoo.tasks.lightning_compat import instantiated_by_cli
 from scgan_zoo.tasks.predict_writer import prediction_output
 from scgan_zoo.tasks.randomness import seeded_rng, step_seed
+
+
+LEADERBOARD_MODES = 6  # the modes made from the samples for the leaderboards' metrics (K = 1 and 6)
 
 
 class ForecastTask(LightningModule):
     """Base of the trajectory-forecasting tasks: validation/test metrics and prediction from ``model.generator``."""
 
     def configure_metrics(self) -> None:
-        """``val/`` and ``test/`` clones of the paper's metric collection."""
+        """``val/`` and ``test/`` clones of the paper's metric collection; with ``hparams.leaderboard`` also
+        the leaderboards' metrics (`leaderboard_metrics`: K = 1 and 6 modes made from the evaluation samples
+        by `samples_to_modes`), logged as ``{val,test}/min_ade_6``, ``.../brier_min_fde_6``, ..."""
         metrics: MetricCollection = paper_metrics()
         self.val_metrics = metrics.clone(prefix="val/")
         self.test_metrics = metrics.clone(prefix="test/")
+        self.leaderboard_modes = LEADERBOARD_MODES if self.hparams.get("leaderboard", False) else None
+        if self.leaderboard_modes is not None:
+            if self.hparams.eval_samples < self.leaderboard_modes:
+                raise ValueError(f"{type(self).__name__}: leaderboard needs eval_samples >= {self.leaderboard_modes}")
+            self.val_leaderboard = leaderboard_metrics()
+            self.test_leaderboard = leaderboard_metrics()
 
     def forward(self, batch: Batch, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
         """Sample ``[B, K, T, 2]`` trajectories (actor frame, metres); refuses rasters of another geometry."""
@@ -55,10 +67,22 @@ class ForecastTask(LightningModule):
     def on_validation_epoch_end(self) -> None:
         self._log_diversity_ratio("val/")
         self._note_missing_regions("val/")
+        self._log_leaderboard("val/")
 
     def on_test_epoch_end(self) -> None:
         self._log_diversity_ratio("test/")
         self._note_missing_regions("test/")
+        self._log_leaderboard("test/")
+
+    def _log_leaderboard(self, prefix: str) -> None:
+        if self.leaderboard_modes is None:
+            return
+        board = self.val_leaderboard if prefix == "val/" else self.test_leaderboard
+        if not any(m.update_called for m in board.values()):
+            return
+        values = leaderboard_names(board.compute())  # global already (the metrics synchronize in compute)
+        self.log_dict({prefix + k: v for k, v in values.items()}, on_step=False, on_epoch=True, sync_dist=True)
+        board.reset()
 
     def _note_missing_regions(self, prefix: str) -> None:
         """Say (once per split) that the off-road columns are NaN because no evaluated actor had a drivable
@@ -121,6 +145,10 @@ class ForecastTask(LightningModule):
             samples = self.sample(batch, self.hparams.eval_samples)
         metrics.update(samples, batch)
         self.log_dict(metrics, on_step=False, on_epoch=True, batch_size=samples.shape[0])
+        if self.leaderboard_modes is not None:
+            modes, probs = samples_to_modes(samples, self.leaderboard_modes)
+            board = self.val_leaderboard if stage == "val" else self.test_leaderboard
+            board.update(modes, probs, *batch.require("future", "future_valid", by="the leaderboard metrics"))
 
     def on_fit_end(self) -> None:
         """Print the last validation metrics as a table (rank zero)."""
@@ -153,6 +181,7 @@ class ForecastEvaluation(ForecastTask):
         model_kwargs: keyword arguments for `create_model` when ``model`` is a name.
         eval_samples: samples per actor in validation/test (the metrics need >= 20).
         predict_samples: samples per actor returned by `predict_step`.
+        leaderboard: also score the leaderboards' metrics in validation/test (`ForecastTask.configure_metrics`).
 
     ``fit`` is refused: there is nothing to train.
     """
@@ -163,6 +192,7 @@ class ForecastEvaluation(ForecastTask):
         model_kwargs: dict[str, Any] | None = None,
         eval_samples: int = 20,
         predict_samples: int = 20,
+        leaderboard: bool = False,
     ) -> None:
         super().__init__()
         check_counts("ForecastEvaluation", eval_samples=eval_samples, predict_samples=predict_samples)

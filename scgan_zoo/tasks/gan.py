@@ -104,6 +104,7 @@ class TrajectoryGAN(ForecastTask):
             ``gradient_penalty_weight: 0`` with it, as Social-GAN).
         generator_clip_norm: clip the generator's gradient norm to this before each step (Social-GAN's
             ``clipping_threshold_g``); None = no clipping.
+        leaderboard: also score the leaderboards' metrics in validation/test (`ForecastTask.configure_metrics`).
     """
 
     def __init__(
@@ -120,6 +121,7 @@ class TrajectoryGAN(ForecastTask):
         predict_samples: int = 20,
         adversarial_loss: Literal["wasserstein", "bce"] = "wasserstein",
         generator_clip_norm: float | None = None,
+        leaderboard: bool = False,
     ) -> None:
         super().__init__()
         if adversarial_loss not in ("wasserstein", "bce"):

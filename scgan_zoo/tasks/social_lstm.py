@@ -43,6 +43,7 @@ class SocialLSTMTask(ForecastTask):
         optimizer: ``params -> Optimizer`` (default `social_lstm_rmsprop`).
         eval_samples: samples per actor in validation/test (the metrics need >= 20).
         predict_samples: samples per actor returned by `predict_step`.
+        leaderboard: also score the leaderboards' metrics in validation/test (`ForecastTask.configure_metrics`).
     """
 
     def __init__(
@@ -52,6 +53,7 @@ class SocialLSTMTask(ForecastTask):
         optimizer: OptimizerCallable = social_lstm_rmsprop,
         eval_samples: int = 20,
         predict_samples: int = 20,
+        leaderboard: bool = False,
     ) -> None:
         super().__init__()
         check_counts("SocialLSTMTask", eval_samples=eval_samples, predict_samples=predict_samples)

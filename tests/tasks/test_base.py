@@ -49,3 +49,19 @@ def test_no_note_when_the_regions_are_there() -> None:
         metrics = _validate(task, [_with_regions(random_batch_dict(batch_size=3))])
     assert metrics["val/ord_mean3_avg"] == pytest.approx(0.0)
     assert not [w for w in caught if NOTE in str(w.message)]
+
+
+def test_leaderboard_metrics_in_evaluation() -> None:
+    task = ForecastEvaluation("constant_velocity", leaderboard=True)
+    metrics = _validate(task, [Batch.from_dict(random_batch_dict(batch_size=3, seed=s)) for s in range(2)])
+    for k in (1, 6):
+        for name in ("min_ade", "min_fde", "miss_rate", "brier_min_fde"):
+            assert f"val/{name}_{k}" in metrics, (name, k)
+    # identical samples: one mode of probability 1, the same errors as the sample metrics
+    assert metrics["val/min_ade_6"] == pytest.approx(metrics["val/l2_min20_avg"], rel=1e-5)
+    assert metrics["val/min_fde_1"] == pytest.approx(metrics["val/l2_mean3_final"], rel=1e-5)
+    assert metrics["val/brier_min_fde_6"] == pytest.approx(metrics["val/min_fde_6"])
+    assert "val/min_ade_6" not in _validate(ForecastEvaluation("constant_velocity"), [
+        Batch.from_dict(random_batch_dict(batch_size=3))])
+    with pytest.raises(ValueError, match="eval_samples >= 6"):
+        ForecastEvaluation("constant_velocity", leaderboard=True, eval_samples=4)
