@@ -6,7 +6,9 @@
   exact (shapely) or fast (distance-field lookup, default).
 * `paper_metrics()`: the paper's table columns as one `MetricCollection` fed ``(preds, batch)``.
 * `ForecastingMetrics` / `leaderboard_metrics()`: minADE_K, minFDE_K, miss rate and brier-minFDE_K over
-  K weighted modes (the Argoverse 2 leaderboard's convention; `scgan_zoo.models.modes` makes the modes).
+  K weighted modes (the Argoverse 2 leaderboard's convention; `scgan_zoo.models.modes` makes the modes;
+  `LeaderboardFromSamples` does both from samples).
+* `ByManoeuvre`: any of these per manoeuvre class of the ground truth (straight, left turn, U-turn, ...).
 
 The math lives in `scgan_zoo.metrics.functional`.
 """
@@ -18,16 +20,24 @@ from scgan_zoo.metrics.displacement import (
     WindowMinDisplacementError,
     sample_spread,
 )
-from scgan_zoo.metrics.forecasting import ForecastingMetrics, leaderboard_metrics, leaderboard_names
+from scgan_zoo.metrics.forecasting import (
+    ForecastingMetrics,
+    LeaderboardFromSamples,
+    leaderboard_metrics,
+    leaderboard_names,
+)
+from scgan_zoo.metrics.manoeuvres import ByManoeuvre
 from scgan_zoo.metrics.functional import BoundaryRefinement, FieldLookup
 from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive
 
 __all__ = [
     "BatchMetric",
+    "ByManoeuvre",
     "DisplacementError",
     "BoundaryRefinement",
     "FieldLookup",
     "ForecastingMetrics",
+    "LeaderboardFromSamples",
     "OffRoadDistance",
     "OffRoadFalsePositive",
     "SampleSpread",

@@ -14,6 +14,7 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric, MetricCollection
 
+from scgan_zoo.batch import Batch
 from scgan_zoo.metrics.functional._common import _mean_compute
 from scgan_zoo.metrics.functional.forecasting import FORECASTING_KEYS, MISS_THRESHOLD, _forecasting_update
 
@@ -68,3 +69,30 @@ def leaderboard_names(values: dict[str, Tensor]) -> dict[str, float]:
         k, key = name.split("_", 1)
         out[f"{key}_{k}"] = float(v)
     return out
+
+
+class LeaderboardFromSamples(Metric):
+    """`leaderboard_metrics` of the ``modes`` (K = 6) that `samples_to_modes` makes from samples:
+    ``update(samples [B, N >= 6, T, 2], batch)``; ``compute()`` gives the leaderboard's names
+    (``min_ade_6``, ...). The shape `ByManoeuvre` and the tasks feed."""
+
+    full_state_update = False
+
+    def __init__(self, modes: int = 6, ks: tuple[int, ...] = (1, 6), **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.modes = modes
+        self.board = leaderboard_metrics(ks)
+
+    def update(self, samples: Tensor, batch: Batch) -> None:
+        from scgan_zoo.models.modes import samples_to_modes  # the same layer: models <-> metrics
+
+        modes, probs = samples_to_modes(samples, self.modes)
+        self.board.update(modes, probs, *batch.require("future", "future_valid", by=type(self).__name__))
+
+    def compute(self) -> dict[str, float]:
+        return leaderboard_names(self.board.compute())
+
+    def reset(self) -> None:
+        self.board.reset()
+        super().reset()
+

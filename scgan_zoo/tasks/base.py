@@ -18,9 +18,9 @@ from torchmetrics import MetricCollection
 
 from scgan_zoo.batch import Batch
 from scgan_zoo.checks import check_counts
-from scgan_zoo.metrics import leaderboard_metrics, leaderboard_names, paper_metrics
+from scgan_zoo.metrics import paper_metrics
+from scgan_zoo.metrics.forecasting import LeaderboardFromSamples
 from scgan_zoo.models import create_model
-from scgan_zoo.models.modes import samples_to_modes
 from scgan_zoo.tasks.lightning_compat import instantiated_by_cli
 from scgan_zoo.tasks.predict_writer import prediction_output
 from scgan_zoo.tasks.randomness import seeded_rng, step_seed
@@ -34,8 +34,8 @@ class ForecastTask(LightningModule):
 
     def configure_metrics(self) -> None:
         """``val/`` and ``test/`` clones of the paper's metric collection; with ``hparams.leaderboard`` also
-        the leaderboards' metrics (`leaderboard_metrics`: K = 1 and 6 modes made from the evaluation samples
-        by `samples_to_modes`), logged as ``{val,test}/min_ade_6``, ``.../brier_min_fde_6``, ..."""
+        the leaderboards' metrics (`LeaderboardFromSamples`: K = 1 and 6 of 6 modes made from the evaluation
+        samples by `samples_to_modes`), logged as ``{val,test}/min_ade_6``, ``.../brier_min_fde_6``, ..."""
         metrics: MetricCollection = paper_metrics()
         self.val_metrics = metrics.clone(prefix="val/")
         self.test_metrics = metrics.clone(prefix="test/")
@@ -43,8 +43,8 @@ class ForecastTask(LightningModule):
         if self.leaderboard_modes is not None:
             if self.hparams.eval_samples < self.leaderboard_modes:
                 raise ValueError(f"{type(self).__name__}: leaderboard needs eval_samples >= {self.leaderboard_modes}")
-            self.val_leaderboard = leaderboard_metrics()
-            self.test_leaderboard = leaderboard_metrics()
+            self.val_leaderboard = LeaderboardFromSamples(self.leaderboard_modes)
+            self.test_leaderboard = LeaderboardFromSamples(self.leaderboard_modes)
 
     def forward(self, batch: Batch, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
         """Sample ``[B, K, T, 2]`` trajectories (actor frame, metres); refuses rasters of another geometry."""
@@ -78,9 +78,9 @@ class ForecastTask(LightningModule):
         if self.leaderboard_modes is None:
             return
         board = self.val_leaderboard if prefix == "val/" else self.test_leaderboard
-        if not any(m.update_called for m in board.values()):
+        if not board.update_called:
             return
-        values = leaderboard_names(board.compute())  # global already (the metrics synchronize in compute)
+        values = board.compute()  # global already (the metrics synchronize in compute)
         self.log_dict({prefix + k: v for k, v in values.items()}, on_step=False, on_epoch=True, sync_dist=True)
         board.reset()
 
@@ -146,9 +146,7 @@ class ForecastTask(LightningModule):
         metrics.update(samples, batch)
         self.log_dict(metrics, on_step=False, on_epoch=True, batch_size=samples.shape[0])
         if self.leaderboard_modes is not None:
-            modes, probs = samples_to_modes(samples, self.leaderboard_modes)
-            board = self.val_leaderboard if stage == "val" else self.test_leaderboard
-            board.update(modes, probs, *batch.require("future", "future_valid", by="the leaderboard metrics"))
+            (self.val_leaderboard if stage == "val" else self.test_leaderboard).update(samples, batch)
 
     def on_fit_end(self) -> None:
         """Print the last validation metrics as a table (rank zero)."""
