@@ -128,7 +128,7 @@ def evaluate(task: Any, dm: Any, split: str, limit_batches: int | None = None) -
         for i, batch in enumerate(loader):
             if limit_batches is not None and i >= limit_batches:
                 break
-            batch = batch.to(device)
+            batch = dm.on_after_batch_transfer(batch.to(device), 0)
             with seeded_rng(device, step_seed(0, 0, i)):
                 preds = task.sample(batch, EVAL_SAMPLES)
             for m in metrics.values():
