@@ -18,6 +18,13 @@ builds it. ``--modes`` chooses where the batches come from, each timed in the sa
 
 Fetching the batches (reading, decoding, collating, float conversion) is inside the timed loop. The first
 ``--warmup`` generator steps are not timed.
+
+``--variants`` times the same work in float32 (``fp32``), under bfloat16 autocast (``bf16``, as
+``--trainer.precision bf16-mixed``), with the generator and critic scores compiled (``compiled``:
+``TrajectoryGAN(compile_backend="inductor")``; the gradient penalty stays eager) and both
+(``bf16_compiled``), on the first ``--modes`` entry; each variant after its own warm-up (compilation).
+
+    python benchmarks/bench_train.py --config configs/models/scgan.yaml --device cuda --variants fp32 bf16 compiled
 """
 
 from __future__ import annotations
@@ -35,6 +42,8 @@ from scgan_zoo.cli import cli_main
 from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 
 ROOT = Path(__file__).resolve().parents[1]
+# variant -> (bfloat16 autocast, compile backend)
+VARIANTS = {"fp32": (False, None), "bf16": (True, None), "compiled": (False, "inductor"), "bf16_compiled": (True, "inductor")}
 
 
 def synthetic_batch(batch_size: int, height: int, width: int, field: tuple[int, int], device: torch.device) -> dict:
@@ -88,6 +97,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--data", type=Path, default=None, help="a dataset (manifest + shards) for the shard modes")
     p.add_argument("--modes", nargs="+", default=["random"], choices=["random", "all_keys", "lean", "in_memory"])
     p.add_argument("--num-workers", type=int, default=0, help="dataloader workers of the shard modes")
+    p.add_argument("--variants", nargs="+", default=["fp32"], choices=list(VARIANTS),
+                   help="precision / compilation variants, timed on the first --modes entry")
     args = p.parse_args(argv)
     if any(m != "random" for m in args.modes) and args.data is None:
         p.error("--modes other than random need --data")
@@ -112,25 +123,27 @@ def main(argv: list[str] | None = None) -> dict:
         for _ in range(n_critic):
             batch = next(source)
             real, weight = task._real_futures(batch)
-            with torch.no_grad():
-                fake = task.model.generator(batch, num_samples=1)[:, 0]
-            w = task.critic_loss_fn(task.model.critic(batch, real), task.model.critic(batch, fake), weight)
-            gp = task.gradient_penalty_fn(lambda tr, b=batch: task.model.critic(b, tr), real, fake, weight)
+            generator, critic = task._networks()
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                with torch.no_grad():
+                    fake = generator(batch, num_samples=1)[:, 0]
+                w = task.critic_loss_fn(critic(batch, real), critic(batch, fake), weight)
+                gp = task.gradient_penalty_fn(lambda tr, b=batch: task.model.critic(b, tr), real, fake, weight)
+                critic_loss = w + task.hparams.gradient_penalty_weight * gp
             critic_opt.zero_grad()
-            (w + task.hparams.gradient_penalty_weight * gp).backward()
+            critic_loss.backward()
             critic_opt.step()
         k = task.hparams.variety_samples if task.hparams.variety_loss_weight > 0 else 1
-        samples = task.model.generator(batch, num_samples=k)
-        loss = task.generator_loss_fn(task.model.critic(batch, samples[:, 0]), weight)
-        if task.hparams.variety_loss_weight > 0:
-            loss = loss + task.hparams.variety_loss_weight * task.variety_loss_fn(samples, real, batch.future_valid)[0]
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+            samples = generator(batch, num_samples=k)
+            loss = task.generator_loss_fn(critic(batch, samples[:, 0]), weight)
+            if task.hparams.variety_loss_weight > 0:
+                loss = loss + task.hparams.variety_loss_weight * task.variety_loss_fn(samples, real, batch.future_valid)[0]
         gen_opt.zero_grad()
         loss.backward()
         gen_opt.step()
 
-    timings = {}
-    for mode in args.modes:
-        source = batches(mode, args, dict(dm.hparams), batch_size, height, width, device)
+    def timed() -> dict:
         for _ in range(args.warmup):
             generator_cycle()
         sync()
@@ -141,11 +154,25 @@ def main(argv: list[str] | None = None) -> dict:
             generator_cycle()
         sync()
         seconds = time.perf_counter() - t0
-        timings[mode] = {
+        out = {
             "seconds_per_generator_step": round(seconds / args.steps, 4),
             "training_samples_per_s": round(args.steps * batch_size / seconds, 2),
             "critic_batches_per_s": round(args.steps * n_critic / seconds, 3),
         }
+        if device.type == "cuda":
+            out["peak_memory_gib"] = round(torch.cuda.max_memory_allocated(device) / 2**30, 3)
+        return out
+
+    timings, variants = {}, {}
+    bf16 = False
+    for mode in args.modes:
+        source = batches(mode, args, dict(dm.hparams), batch_size, height, width, device)
+        timings[mode] = timed()
+    for variant in args.variants:
+        bf16, task.hparams.compile_backend = VARIANTS[variant]
+        task.__dict__.pop("_compiled_networks", None)
+        source = batches(args.modes[0], args, dict(dm.hparams), batch_size, height, width, device)
+        variants[variant] = timed()
     result = {
         "benchmark": "train",
         "config": str(args.config.relative_to(ROOT) if args.config.is_relative_to(ROOT) else args.config),
@@ -160,10 +187,9 @@ def main(argv: list[str] | None = None) -> dict:
         "data": str(args.data) if args.data else None,
         "num_workers": args.num_workers,
         "modes": timings,
+        "variants": variants,
         **timings[args.modes[0]],
     }
-    if device.type == "cuda":
-        result["peak_memory_gib"] = round(torch.cuda.max_memory_allocated(device) / 2**30, 3)
     print(json.dumps(result, indent=2))
     return result
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -146,3 +147,28 @@ def test_ddp_two_cpu_processes_through_the_cli(tmp_path, dataset):
     ckpt = torch.load(tmp_path / "ckpt" / "last.ckpt", weights_only=False)
     assert ckpt["global_step"] == 2
     assert "Validation metrics after 2 generator steps" in run.stdout
+
+
+def _train_losses(cfg: Path, *overrides: str, steps: int = 3) -> dict[str, float]:
+    cli = cli_main(["--config", str(cfg), "--trainer.max_steps", str(steps), "--trainer.limit_val_batches", "0",
+                    "--trainer.log_every_n_steps", "1", *overrides], run=False)
+    cli.trainer.fit(cli.model, datamodule=cli.datamodule)
+    keys = ("train/critic_loss_epoch", "train/gradient_penalty_epoch", "train/generator_loss_epoch",
+            "train/variety_loss_epoch")
+    return {k: float(cli.trainer.callback_metrics[k]) for k in keys}
+
+
+def test_bf16_mixed_sc_gan_training_stays_close_to_float32(tmp_path, dataset):
+    # autocast on the CPU too: the rasterizer, the critic and the penalty's double backward in bfloat16
+    fp32 = _train_losses(tiny_config(tmp_path / "fp32", dataset))
+    bf16 = _train_losses(tiny_config(tmp_path / "bf16", dataset), "--trainer.precision", "bf16-mixed")
+    for k, v in fp32.items():
+        assert math.isfinite(bf16[k]) and bf16[k] == pytest.approx(v, rel=0.05), k
+
+
+def test_compiled_networks_train_like_the_eager_ones(tmp_path, dataset):
+    eager = _train_losses(tiny_config(tmp_path / "eager", dataset), steps=2)
+    compiled = _train_losses(tiny_config(tmp_path / "compiled", dataset), "--model.init_args.compile_backend",
+                             "aot_eager", steps=2)
+    for k, v in eager.items():
+        assert compiled[k] == pytest.approx(v, rel=1e-4), k

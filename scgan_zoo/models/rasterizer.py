@@ -110,6 +110,16 @@ def _flush_threshold(dtype: torch.dtype) -> float:
     return math.sqrt(info.tiny) if info.bits >= 32 else info.tiny
 
 
+def _same_dtype(*tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """The tensors in their promoted dtype. Under autocast the forward saves bfloat16 factors while the
+    incoming gradient of a backward run outside autocast is float32; the products need one dtype (autograd
+    casts each returned gradient back to its input's dtype)."""
+    dtype = tensors[0].dtype
+    for t in tensors[1:]:
+        dtype = torch.promote_types(dtype, t.dtype)
+    return tuple(t.to(dtype) for t in tensors)
+
+
 class _OuterProduct(torch.autograd.Function):
     """``out[..., h, w] = a[..., h] * b[..., w]`` whose backward is the differentiable `_OuterProductGrad`."""
 
@@ -133,6 +143,7 @@ class _OuterProductGrad(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, grad: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        grad, a, b = _same_dtype(grad, a, b)
         ctx.save_for_backward(grad, a, b)
         grad_a = (grad @ b.unsqueeze(-1)).squeeze(-1)
         grad_b = (a.unsqueeze(-2) @ grad).squeeze(-2)
@@ -143,7 +154,7 @@ class _OuterProductGrad(torch.autograd.Function):
         ctx, dgrad_a: torch.Tensor, dgrad_b: torch.Tensor
     ) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]:
         # Autograd materialises missing output gradients as zeros, so both are tensors here.
-        grad, a, b = ctx.saved_tensors
+        grad, a, b, dgrad_a, dgrad_b = _same_dtype(*ctx.saved_tensors, dgrad_a, dgrad_b)
         need_grad, need_a, need_b = ctx.needs_input_grad
         # d/dgrad of <dgrad_a, grad @ b> + <dgrad_b, a @ grad> = dgrad_a (x) b + a (x) dgrad_b, as one
         # rank-2 product: a single raster-sized write instead of two terms and their sum.

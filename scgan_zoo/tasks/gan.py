@@ -105,6 +105,10 @@ class TrajectoryGAN(ForecastTask):
         generator_clip_norm: clip the generator's gradient norm to this before each step (Social-GAN's
             ``clipping_threshold_g``); None = no clipping.
         leaderboard: also score the leaderboards' metrics in validation/test (`ForecastTask.configure_metrics`).
+        compile_backend: ``torch.compile`` the generator and the critic's scores with this backend
+            (``"inductor"``: torch's default; ``"aot_eager"``: no code generation, for checking); None = eager.
+            The gradient penalty runs the eager critic: AOTAutograd does not support the double backward it
+            needs. The weights are shared, checkpoints are unchanged.
     """
 
     def __init__(
@@ -122,6 +126,7 @@ class TrajectoryGAN(ForecastTask):
         adversarial_loss: Literal["wasserstein", "bce"] = "wasserstein",
         generator_clip_norm: float | None = None,
         leaderboard: bool = False,
+        compile_backend: str | None = None,
     ) -> None:
         super().__init__()
         if adversarial_loss not in ("wasserstein", "bce"):
@@ -210,16 +215,16 @@ class TrajectoryGAN(ForecastTask):
     def critic_step(self, batch: Batch, optimizer: Any) -> Tensor:
         """Minimise ``E[D(fake)] - E[D(real)] + lambda * GP`` on one batch; returns the (detached) loss."""
         real, weight = self._real_futures(batch)
-        critic = self.model.critic
+        generator, critic = self._networks()
         with torch.no_grad():
-            fake = self.model.generator(batch, num_samples=1)[:, 0]
+            fake = generator(batch, num_samples=1)[:, 0]
         self.toggle_optimizer(optimizer)
         try:
             wasserstein = self.critic_loss_fn(critic(batch, real), critic(batch, fake), weight)
             lam = self.hparams.gradient_penalty_weight
             if lam > 0:
-                penalty, grad_norm = self.gradient_penalty_fn(
-                    lambda traj: critic(batch, traj), real, fake, weight, return_norm=True
+                penalty, grad_norm = self.gradient_penalty_fn(  # eager: double backward
+                    lambda traj: self.model.critic(batch, traj), real, fake, weight, return_norm=True
                 )
             else:
                 penalty = grad_norm = torch.zeros_like(wasserstein)
@@ -247,10 +252,11 @@ class TrajectoryGAN(ForecastTask):
         """Minimise ``-E[D(fake)] (+ variety_loss_weight * variety loss)``; returns the (detached) loss."""
         real, weight = self._real_futures(batch)
         use_variety = self.hparams.variety_loss_weight > 0
+        generator, critic = self._networks()
         self.toggle_optimizer(optimizer)
         try:
-            samples = self.model.generator(batch, num_samples=self.hparams.variety_samples if use_variety else 1)
-            adversarial = self.generator_loss_fn(self.model.critic(batch, samples[:, 0]), weight)
+            samples = generator(batch, num_samples=self.hparams.variety_samples if use_variety else 1)
+            adversarial = self.generator_loss_fn(critic(batch, samples[:, 0]), weight)
             loss = adversarial
             if use_variety:
                 variety, _ = self.variety_loss_fn(samples, batch.future, batch.future_valid)
@@ -271,6 +277,17 @@ class TrajectoryGAN(ForecastTask):
         if use_variety:
             self.log("train/variety_loss", variety.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         return loss.detach()
+
+    def _networks(self) -> tuple[Any, Any]:
+        """The generator and critic the training steps call: the modules, or their ``torch.compile`` wrappers
+        (built once; kept out of the module tree, so state dicts and checkpoints do not change)."""
+        compiled = self.__dict__.get("_compiled_networks")
+        if compiled is None:
+            backend = self.hparams.get("compile_backend")
+            g, c = self.model.generator, self.model.critic
+            compiled = (g, c) if backend is None else (torch.compile(g, backend=backend), torch.compile(c, backend=backend))
+            self.__dict__["_compiled_networks"] = compiled
+        return compiled
 
     @staticmethod
     def _real_futures(batch: Batch) -> tuple[Tensor, Tensor]:

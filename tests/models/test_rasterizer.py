@@ -223,6 +223,22 @@ def test_gradient_penalty_through_conv_critic_matches_dense_reference() -> None:
     assert torch.autograd.gradgradcheck(lambda t: critic(rast(t) * 10), (traj,))
 
 
+def test_gradient_penalty_under_bf16_autocast_with_the_backward_outside() -> None:
+    # The recommended AMP pattern: forward (and the penalty's first gradient) under autocast, the final
+    # backward outside it, so float32 gradients meet the bfloat16 factors saved in the forward.
+    critic = _conv_critic(3).float()
+    traj = random_traj(2, 3, dtype=torch.float32, seed=6).requires_grad_(True)
+    rast = TrajectoryRasterizer(GEO, SIGMA)
+    grads = {}
+    for name, autocast in (("fp32", False), ("bf16", True)):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            penalty = _gradient_penalty(rast, critic, traj)
+        grads[name] = torch.autograd.grad(penalty, (traj, critic[0].weight))
+    for ours, ref in zip(grads["bf16"], grads["fp32"], strict=True):
+        assert ours.dtype == ref.dtype == torch.float32 and torch.isfinite(ours).all()
+        torch.testing.assert_close(ours, ref, rtol=0.1, atol=0.1 * float(ref.abs().max()))
+
+
 def test_saved_tensors_are_only_1d_factors() -> None:
     """Lean: the forward saves no raster-sized tensor; the create-graph backward saves only grad_out."""
     traj = random_traj(2, 3, seed=7).requires_grad_(True)
