@@ -4,7 +4,9 @@
 
 * ``build``: samples/s on one core to build samples (scene raster, drivable region and distance
   field, neighbours, all of it) from already generated scenes; the scene generation itself is
-  reported separately (``generate_scene_s``).
+  reported separately (``generate_scene_s``). ``*_lean``: the same for lean training samples
+  (``metric_data=False``: no drivable region, field or kink data, what ``data ...`` writes into train),
+  and the bytes per sample of both, in the same run.
 * ``write``: samples/s to encode and write them into shards (one process).
 * ``read``: samples/s through `TrajectoryDataModule` (decode + collate) with 0, 1 and 2 workers.
 
@@ -58,6 +60,13 @@ def main(argv: list[str] | None = None) -> dict:
         builder = SampleBuilder(scene, cfg.sample_config())
         samples.extend(builder.build(a, t) for a, t in eligible_targets(scene, builder.config, cfg.time_stride))
     build_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    lean = []
+    for scene in scenes:
+        builder = SampleBuilder(scene, cfg.sample_config())
+        lean.extend(builder.build(a, t, metric_data=False)
+                    for a, t in eligible_targets(scene, builder.config, cfg.time_stride))
+    build_lean_s = time.perf_counter() - t0
 
     tmp = Path(tempfile.mkdtemp()) if args.out is None else args.out
     try:
@@ -67,6 +76,8 @@ def main(argv: list[str] | None = None) -> dict:
         write_shard(tmp / "one" / "shard-000000.tar", encoded)
         write_s = time.perf_counter() - t0
         shard_bytes = (tmp / "one" / "shard-000000.tar").stat().st_size
+        write_shard(tmp / "one" / "shard-lean.tar", [encode_sample(x) for x in lean])
+        lean_bytes = (tmp / "one" / "shard-lean.tar").stat().st_size
 
         data_root = tmp / "dataset"
         write_synthetic_dataset(data_root, SynthDatasetConfig(**{**cfg.__dict__, "val_fraction": 0.0,
@@ -93,6 +104,8 @@ def main(argv: list[str] | None = None) -> dict:
         "build_samples_per_s_per_core": round(len(samples) / build_s, 1),
         "write_samples_per_s_per_core": round(len(samples) / write_s, 1),
         "bytes_per_sample": round(shard_bytes / max(1, len(samples))),
+        "build_samples_per_s_per_core_lean": round(len(lean) / build_lean_s, 1),
+        "bytes_per_sample_lean": round(lean_bytes / max(1, len(lean))),
         "read_samples_per_s": read,
         "targets": {"build_samples_per_s_per_core": 100, "read_samples_per_s_workers_2": 500},
     }

@@ -57,6 +57,7 @@ def av2_batch(tmp_path_factory) -> Batch:
         pytest.skip(f"Argoverse 2 sample not found at {AV2_SAMPLE}")
     out = tmp_path_factory.mktemp("av2_real")
     cfg = Av2DatasetConfig(split="hash", val_fraction=0.34, test_fraction=0.33, time_stride=10, scenes_per_shard=1,
+                           train_metric_data=True,  # every split is evaluated here
                            raster_height=RASTER.height, raster_width=RASTER.width,
                            raster_resolution=RASTER.resolution, raster_origin=RASTER.origin)
     write_av2_dataset(AV2_SAMPLE, out, cfg)

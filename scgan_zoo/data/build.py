@@ -37,6 +37,8 @@ class SampleLayout:
         max_neighbors: nearest other actors kept per sample (zero-padded).
         history_steps, history_dt, future_steps, future_dt: the samples' `TimeLayout` (states / points and
             their spacing in seconds, whole multiples of the tracks' 0.1 s); the paper's by default.
+        train_metric_data: also write the keys only the metrics read (drivable region, distance field,
+            kink data) into the train split; val and test always have them.
     """
 
     raster_height: int = 300
@@ -52,6 +54,7 @@ class SampleLayout:
     history_dt: float = PAPER_LAYOUT.history_dt
     future_steps: int = PAPER_LAYOUT.future_steps
     future_dt: float = PAPER_LAYOUT.future_dt
+    train_metric_data: bool = False
 
     @property
     def time_layout(self) -> TimeLayout:
@@ -112,7 +115,8 @@ def write_synthetic_dataset(out: Path, config: SynthDatasetConfig, progress=None
     n_train, n_val, n_test = split_counts(config.scenes, config.val_fraction, config.test_fraction)
     idx = list(range(config.scenes))
     refs = {"train": idx[:n_train], "val": idx[n_train : n_train + n_val], "test": idx[n_train + n_val :]}
-    wc = WriteConfig(sample=config.sample_config(), scenes_per_shard=config.scenes_per_shard, time_stride=config.time_stride)
+    wc = WriteConfig(sample=config.sample_config(), scenes_per_shard=config.scenes_per_shard, time_stride=config.time_stride,
+                     train_metric_data=config.train_metric_data)
     source = {"kind": "synthetic", "scenes": config.scenes, "seed": config.seed, "world": dict(config.world),
               "val_fraction": config.val_fraction, "test_fraction": config.test_fraction}
     return write_dataset(Path(out), refs, SyntheticSceneLoader(config.seed, dict(config.world)), wc, source,
@@ -200,7 +204,7 @@ def write_av2_dataset(root: Path, out: Path, config: Av2DatasetConfig, progress=
     root = Path(root).resolve()
     refs = av2_splits(root, config)
     wc = WriteConfig(sample=config.sample_config(), scenes_per_shard=config.scenes_per_shard,
-                     time_stride=config.time_stride, skip_bad=config.skip_bad)
+                     time_stride=config.time_stride, skip_bad=config.skip_bad, train_metric_data=config.train_metric_data)
     source = {"kind": "av2", "root": str(root), "split": config.split, "split_map": config.split_map,
               "default_split": config.default_split, "val_fraction": config.val_fraction,
               "test_fraction": config.test_fraction, "scenarios": sum(len(v) for v in refs.values())}
@@ -222,6 +226,7 @@ class EthUcyDatasetConfig:
         time_stride: keep every n-th window (1 = every window, the benchmark's).
         workers: processes converting in parallel (0 or 1: in this process).
         skip_bad: drop and count bad lines (see `scgan_zoo.sources.eth_ucy`) instead of stopping.
+        train_metric_data: also write the (empty) drivable entries into the train split.
     """
 
     history_steps: int = ETH_UCY_LAYOUT.history_steps
@@ -235,6 +240,7 @@ class EthUcyDatasetConfig:
     time_stride: int = 1
     workers: int = 0
     skip_bad: bool = False
+    train_metric_data: bool = False
 
     def sample_config(self) -> SampleConfig:
         return SampleConfig(
@@ -266,7 +272,8 @@ def write_eth_ucy_dataset(root: Path, out: Path, config: EthUcyDatasetConfig, pr
     root = Path(root).resolve()
     refs = {split: [str(p) for p in paths] for split, paths in find_split_files(root).items()}
     wc = WriteConfig(sample=config.sample_config(), scenes_per_shard=config.scenes_per_shard,
-                     time_stride=config.time_stride, skip_bad=config.skip_bad, samples="windows")
+                     time_stride=config.time_stride, skip_bad=config.skip_bad, samples="windows",
+                     train_metric_data=config.train_metric_data)
     source = {"kind": "eth_ucy", "root": str(root), "scene": root.name, "files": {k: len(v) for k, v in refs.items()}}
     return write_dataset(Path(out), refs, EthUcySceneLoader(config.skip_bad), wc, source, workers=config.workers,
                          progress=progress)

@@ -568,8 +568,32 @@ class TrajectoryDataModule(L.LightningDataModule):
             return self.trainer.global_rank, self.trainer.world_size
         return 0, 1
 
-    def make_stream(self, split: str, train: bool, rank: int | None = None, world_size: int | None = None) -> ShardStream:
-        """The `ShardStream` of a split (``rank``/``world_size`` default to the trainer's)."""
+    def split_has_metric_data(self, split: str) -> bool:
+        """Whether ``split``'s shards carry `schema.METRIC_KEYS` (datasets written before lean training shards,
+        and explicit URLs, are assumed to)."""
+        if self.root is None or self.explicit.get(split) is not None:
+            return True
+        if self.manifest is None:
+            self.manifest = read_manifest(self.root)
+        return bool(self.manifest["splits"].get(split, {}).get("metric_data", True))
+
+    def _keys(self, split: str, train: bool, metrics: bool) -> tuple[str, ...]:
+        """The keys a loader decodes; a clear error when the metrics need keys the split was written without."""
+        want = self.train_metric_data if train else metrics
+        if not want:
+            return TRAINING_KEYS if train or not self.split_has_metric_data(split) else KEYS
+        if self.split_has_metric_data(split):
+            return KEYS
+        why = "train_metric_data=True asks for them" if train else "the off-road metrics of validate/test read them"
+        raise ValueError(
+            f"TrajectoryDataModule: split {split!r} of {self.root} was written without the drivable regions and "
+            f"distance fields ({why}); rewrite the dataset with --train_metric_data true, or evaluate on val/test"
+        )
+
+    def make_stream(self, split: str, train: bool, rank: int | None = None, world_size: int | None = None,
+                    metrics: bool = True) -> ShardStream:
+        """The `ShardStream` of a split (``rank``/``world_size`` default to the trainer's); ``metrics``: an
+        evaluation stream that needs the metric keys (prediction does not)."""
         r, w = self._rank_world()
         urls, counts = self._split_urls(split)
         return ShardStream(
@@ -584,17 +608,17 @@ class TrajectoryDataModule(L.LightningDataModule):
             seed=self.seed,
             strict=self.strict,
             num_workers=0 if (train and self.in_memory) else self.num_workers,
-            keys=KEYS if (self.train_metric_data or not train) else TRAINING_KEYS,
+            keys=self._keys(split, train, metrics),
             in_memory=train and self.in_memory,
             layout=SampleShapes.from_manifest(self.manifest) if self.manifest is not None else None,
             name=split,
         )
 
-    def _loader(self, split: str, train: bool) -> ResumableLoader:
+    def _loader(self, split: str, train: bool, metrics: bool = True) -> ResumableLoader:
         # One loader object per split, so its position survives across epochs and checkpoints.
-        key = f"{split}-{train}"
+        key = f"{split}-{train}-{metrics}"
         if key not in self._loaders:
-            stream = self.make_stream(split, train)
+            stream = self.make_stream(split, train, metrics=metrics)
             self._loaders[key] = ResumableLoader(
                 stream, num_workers=stream.num_workers, pin_memory=torch.cuda.is_available()
             )
@@ -610,7 +634,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         return self._loader("test", train=False)
 
     def predict_dataloader(self) -> DataLoader:
-        return self._loader(self.predict_split, train=False)
+        return self._loader(self.predict_split, train=False, metrics=False)
 
     def on_after_batch_transfer(self, batch: Batch, dataloader_idx: int) -> Batch:
         return batch.to_float()

@@ -69,8 +69,10 @@ class SampleBuilder:
         for actor, t in eligible_targets(self.scene, self.config):
             yield self.build(actor, t)
 
-    def build(self, actor: int, t: int) -> dict[str, Any]:
-        """One sample of ``actor`` (index into the scene's tracks) at step ``t``."""
+    def build(self, actor: int, t: int, metric_data: bool = True) -> dict[str, Any]:
+        """One sample of ``actor`` (index into the scene's tracks) at step ``t``; ``metric_data=False`` leaves
+        out what only the off-road metrics read (the drivable region and its distance field: most of a
+        sample's bytes and build time), with ``meta["drivable_status"] = "not_written"``."""
         cfg, tracks = self.config, self.scene.tracks
         state = tracks.states[actor, t]
         origin, heading = state[[X, Y]], float(state[HEADING])
@@ -88,9 +90,12 @@ class SampleBuilder:
 
         neighbors, neighbors_valid = self._neighbors(actor, t, origin, heading)
 
-        region, status = self.region_finder.region(origin, heading, float(state[V]))
-        region_actor = to_actor_frame(region, origin, heading)
-        field = drivable_field(region_actor, cfg.drivable_field)
+        drivable: dict[str, Any] = {}
+        status = "not_written"
+        if metric_data:
+            region, status = self.region_finder.region(origin, heading, float(state[V]))
+            region_actor = to_actor_frame(region, origin, heading)
+            drivable = {"drivable": region_actor, **drivable_field(region_actor, cfg.drivable_field).sample_entries()}
 
         meta = {
             "source": self.scene.source,
@@ -115,8 +120,7 @@ class SampleBuilder:
             "future_valid": future_valid,
             "neighbors": neighbors,
             "neighbors_valid": neighbors_valid,
-            "drivable": region_actor,
-            **field.sample_entries(),
+            **drivable,
             "meta": meta,
         }
 

@@ -70,10 +70,11 @@ def encode_sample(sample: dict[str, Any], png_compression: int = 1) -> dict[str,
     out: dict[str, Any] = {"__key__": sample_key(sample["meta"]), "raster.png": png.tobytes()}
     for name in ("history", "history_valid", "future", "future_valid", "neighbors", "neighbors_valid"):
         out[f"{name}.npy"] = _npy(sample[name])
-    out["drivable_dist.npy"] = _npy(sample["drivable_dist"].astype(np.float16))
-    for name in ("drivable_kink_cells", "drivable_kink_segments", "drivable_segments"):
-        out[f"{name}.npy"] = _npy(sample[name])
-    out["drivable.wkb"] = shapely.to_wkb(sample["drivable"])
+    if "drivable" in sample:  # `schema.METRIC_KEYS`: left out of lean training shards
+        out["drivable_dist.npy"] = _npy(sample["drivable_dist"].astype(np.float16))
+        for name in ("drivable_kink_cells", "drivable_kink_segments", "drivable_segments"):
+            out[f"{name}.npy"] = _npy(sample[name])
+        out["drivable.wkb"] = shapely.to_wkb(sample["drivable"])
     out["meta.json"] = json.dumps(sample["meta"], sort_keys=True).encode()
     return out
 
@@ -174,6 +175,12 @@ class WriteConfig:
     time_stride: int = 1
     skip_bad: bool = False
     samples: str = "map"  # "map": `SampleBuilder` (maps, moving targets); "windows": `WindowSampleBuilder` (crowds)
+    train_metric_data: bool = False  # write `schema.METRIC_KEYS` into the train split too (val/test always have them)
+
+
+def split_has_metric_data(split: str, config: WriteConfig) -> bool:
+    """Whether ``split``'s shards carry the keys only the metrics read (`schema.METRIC_KEYS`)."""
+    return split != "train" or config.train_metric_data
 
 
 SceneLoader = Callable[[Any], "Scene | tuple[Scene, dict[str, int]]"]
@@ -222,9 +229,10 @@ def _run_job(job: ShardJob, out: str, load_scene: SceneLoader, cfg: WriteConfig)
                 stats["skipped_scenes"].append({"ref": str(ref), "error": str(e)})
                 continue
             stats["scenes"].append(scene.scene_id)
+            metric_data = split_has_metric_data(job.split, cfg)
             for actor, t in targets:
                 try:
-                    s = builder.build(actor, t)
+                    s = builder.build(actor, t, metric_data=metric_data)
                 except Exception as e:  # noqa: BLE001 - reported or re-raised
                     if not cfg.skip_bad:
                         raise RuntimeError(f"scene {scene.scene_id} ({ref}), actor {scene.tracks.ids[actor]}, "
@@ -376,6 +384,7 @@ def write_dataset(
             "skipped_samples": skipped_samples,
             "drivable_status": status,
             "repairs": repairs,
+            "metric_data": split_has_metric_data(split, config),
         }
     atomic_write_json(manifest_path, manifest)
     return manifest

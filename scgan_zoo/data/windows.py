@@ -76,8 +76,9 @@ class WindowSampleBuilder:
         out[..., HEADING] = wrap_angle(states[..., HEADING] - heading)
         return out
 
-    def build(self, actor: int, t: int) -> dict[str, Any]:
-        """The sample of ``actor`` with the current time ``t`` (its window's last observed step)."""
+    def build(self, actor: int, t: int, metric_data: bool = True) -> dict[str, Any]:
+        """The sample of ``actor`` with the current time ``t`` (its window's last observed step); without the
+        (empty) drivable entries when ``metric_data`` is False."""
         cfg, tracks = self.config, self.scene.tracks
         S = len(self.history_offsets)
         own = self._history_states(np.array([actor]), t)[0]
@@ -118,7 +119,6 @@ class WindowSampleBuilder:
             "future_valid": np.ones(len(self.future_offsets), dtype=bool),
             "neighbors": neighbors,
             "neighbors_valid": neighbors_valid,
-            "drivable": self.region,
-            **self.field_entries,
+            **({"drivable": self.region, **self.field_entries} if metric_data else {}),
             "meta": meta,
         }

@@ -8,6 +8,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 import webdataset as wds
 
@@ -21,6 +22,7 @@ from scgan_zoo.data.build import (
     write_synthetic_dataset,
 )
 from scgan_zoo.data.shards import SPLITS, decode_sample, read_manifest
+from scgan_zoo.schema import KEYS, METRIC_KEYS, TRAINING_KEYS
 from scgan_zoo.sources.argoverse2 import ScenarioError, read_scenario, total_counts
 
 REPO = Path(__file__).resolve().parents[2]
@@ -43,9 +45,11 @@ def av2_config(**kwargs) -> Av2DatasetConfig:
 
 
 def read_split(root: Path, split: str) -> list[dict]:
-    """Every decoded sample of a split, in shard order, straight from the tars (no datamodule)."""
+    """Every decoded sample of a split, in shard order, straight from the tars (no datamodule); the metric
+    keys where the manifest says the split has them."""
     urls = sorted(str(p) for p in (root / split).glob("shard-*.tar"))
-    return [decode_sample(r) for r in wds.tariterators.tarfile_samples({"url": u} for u in urls)]
+    keys = KEYS if read_manifest(root)["splits"][split].get("metric_data", True) else TRAINING_KEYS
+    return [decode_sample(r, keys) for r in wds.tariterators.tarfile_samples({"url": u} for u in urls)]
 
 
 def shard_bytes(root: Path) -> dict[str, bytes]:
@@ -64,6 +68,37 @@ def synth_reference(tmp_path_factory) -> Path:
 
 
 # ----------------------------------------------------------------------------- synthetic
+def test_train_shards_are_lean_unless_asked(synth_reference: Path, tmp_path: Path) -> None:
+    m = read_manifest(synth_reference)
+    assert [m["splits"][s]["metric_data"] for s in SPLITS] == [False, True, True]
+    raw = next(wds.tariterators.tarfile_samples({"url": str(p)} for p in sorted((synth_reference / "train").glob("*.tar"))))
+    assert not set(METRIC_KEYS) & set(raw) and set(TRAINING_KEYS) <= set(raw)
+    assert all(s["meta"]["drivable_status"] == "not_written" for s in read_split(synth_reference, "train"))
+    assert all("drivable" in s for s in read_split(synth_reference, "val"))
+    full = write_synthetic_dataset(tmp_path / "full", synth_config(train_metric_data=True))
+    assert full["splits"]["train"]["metric_data"] is True
+    lean, fat = read_split(synth_reference, "train"), read_split(tmp_path / "full", "train")
+    assert [s["__key__"] for s in lean] == [s["__key__"] for s in fat]  # the same samples, without the keys
+    for a, b in zip(lean, fat, strict=True):
+        for k in ("history", "future", "neighbors", "raster"):
+            assert np.array_equal(a[k], b[k]), k
+    def train_bytes(root: Path) -> int:
+        return sum(p.stat().st_size for p in (root / "train").glob("*.tar"))
+    assert train_bytes(synth_reference) < 0.5 * train_bytes(tmp_path / "full")
+    # what needs the keys says so; prediction on the lean split does not need them
+    lean_dm = TrajectoryDataModule(root=str(synth_reference), batch_size=4, num_workers=0, predict_split="train")
+    with pytest.raises(ValueError, match="split 'train' of .* written without the drivable regions"):
+        lean_dm._loader("train", train=False)
+    with pytest.raises(ValueError, match="train_metric_data=True asks for them"):
+        TrajectoryDataModule(root=str(synth_reference), batch_size=4, num_workers=0, train_metric_data=True).train_dataloader()
+    assert next(iter(lean_dm.predict_dataloader())).drivable is None
+    # val and test are written the same either way
+    assert shard_bytes(synth_reference).keys() == shard_bytes(tmp_path / "full").keys()
+    for split in ("val", "test"):
+        for p in (synth_reference / split).glob("*.tar"):
+            assert p.read_bytes() == (tmp_path / "full" / split / p.name).read_bytes()
+
+
 def test_manifest_counts_equal_shard_contents_and_splits_are_by_scene(synth_reference: Path) -> None:
     m = read_manifest(synth_reference)
     assert [m["splits"][s]["scenes"] for s in SPLITS] == [3, 1, 1]
@@ -78,9 +113,10 @@ def test_manifest_counts_equal_shard_contents_and_splits_are_by_scene(synth_refe
         assert sum(info["drivable_status"].values()) == info["samples"]
         scenes_of[split] = {s["meta"]["scene_id"] for s in samples}
         assert len(scenes_of[split]) == info["scenes"]
-        # The datamodule's evaluation pass reads the same samples.
+        # The datamodule's evaluation pass reads the same samples (a prediction pass on the lean train split).
         dm = TrajectoryDataModule(root=str(synth_reference), batch_size=7, num_workers=0)
-        got = [(mm["scene_id"], mm["actor_id"], mm["timestep"]) for b in dm._loader(split, train=False) for mm in b.meta]
+        loader = dm._loader(split, train=False, metrics=split != "train")
+        got = [(mm["scene_id"], mm["actor_id"], mm["timestep"]) for b in loader for mm in b.meta]
         assert got == [(s["meta"]["scene_id"], s["meta"]["actor_id"], s["meta"]["timestep"]) for s in samples]
     assert not scenes_of["train"] & scenes_of["val"] and not scenes_of["train"] & scenes_of["test"]
     assert not scenes_of["val"] & scenes_of["test"]
@@ -298,10 +334,10 @@ def test_skip_bad_covers_sample_building(synth_reference: Path, tmp_path: Path, 
 
     real_build = SampleBuilder.build
 
-    def flaky(self, actor, t):
+    def flaky(self, actor, t, metric_data=True):
         if actor == 0:
             raise FloatingPointError("broken geometry")
-        return real_build(self, actor, t)
+        return real_build(self, actor, t, metric_data)
 
     monkeypatch.setattr(SampleBuilder, "build", flaky)
     with pytest.raises(RuntimeError, match=r"synth-\d+ .*actor .*step .*broken geometry"):
