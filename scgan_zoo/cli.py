@@ -54,6 +54,14 @@ def _data_parser() -> ArgumentParser:
 
     eth.add_class_arguments(EthUcyDatasetConfig, nested_key=None, as_group=False)
     sub.add_subcommand("ethucy", eth, help="convert the ETH/UCY pedestrian benchmark")
+    for p in (synth, av2, eth):
+        p.add_argument("--partition", type=int, default=None,
+                       help="write only partition I of --num_partitions (one scheduler task each; then `data merge`)")
+        p.add_argument("--num_partitions", type=int, default=1, help="the number of partitions of the work")
+    merge = ArgumentParser(description="Check that every partition of a dataset written with --partition is done "
+                           "and consistent, and write its manifest.")
+    merge.add_argument("--out", type=Path, required=True, help="the dataset folder the partitions wrote")
+    sub.add_subcommand("merge", merge, help="finish a dataset written in partitions")
     return parser
 
 
@@ -75,10 +83,22 @@ def data_main(argv: list[str]) -> None:
     args = cfg[src].as_dict()
     args.pop("config", None)
     out = Path(args.pop("out"))
+    if src == "merge":
+        from scgan_zoo.data.shards import merge_dataset
+
+        try:
+            manifest = merge_dataset(out)
+        except (FileNotFoundError, ValueError) as e:
+            raise SystemExit(f"data merge: {e}") from e
+        print(f"wrote {out / 'manifest.json'}: samples per split "
+              f"{({k: v['samples'] for k, v in manifest['splits'].items()})}")
+        return
+    index, count = args.pop("partition"), args.pop("num_partitions")
+    partition = None if index is None and count == 1 else (0 if index is None else index, count)
     if src == "synth":
         from scgan_zoo.data.build import SynthDatasetConfig, write_synthetic_dataset
 
-        manifest = write_synthetic_dataset(out, SynthDatasetConfig(**args), progress=print)
+        manifest = write_synthetic_dataset(out, SynthDatasetConfig(**args), progress=print, partition=partition)
     elif src == "ethucy":
         from scgan_zoo.data.build import EthUcyDatasetConfig, write_eth_ucy_dataset
 
@@ -90,16 +110,23 @@ def data_main(argv: list[str]) -> None:
             raise SystemExit(f"{root}: neither a scene folder (train/val/test) nor a folder of scene folders")
         for scene in scenes:
             dest = out if scene == root else out / scene.name
-            manifest = write_eth_ucy_dataset(scene, dest, config, progress=print)
-            print(f"wrote {dest}: samples per split {({k: v['samples'] for k, v in manifest['splits'].items()})}")
+            manifest = write_eth_ucy_dataset(scene, dest, config, progress=print, partition=partition)
+            _report(dest, manifest)
         return
     else:
         from scgan_zoo.data.build import Av2DatasetConfig, write_av2_dataset
 
         root = Path(args.pop("root"))
-        manifest = write_av2_dataset(root, out, Av2DatasetConfig(**args), progress=print)
-    counts = {k: v["samples"] for k, v in manifest["splits"].items()}
-    print(f"wrote {out}: samples per split {counts}")
+        manifest = write_av2_dataset(root, out, Av2DatasetConfig(**args), progress=print, partition=partition)
+    _report(out, manifest)
+
+
+def _report(out: Path, manifest: dict[str, Any]) -> None:
+    if "partition" in manifest:  # one partition's record: `data merge` writes the manifest
+        print(f"wrote partition {manifest['partition']} of {manifest['num_partitions']} into {out} "
+              f"({len(manifest['shards'])} shards); when every partition is done: python -m scgan_zoo data merge --out {out}")
+        return
+    print(f"wrote {out}: samples per split {({k: v['samples'] for k, v in manifest['splits'].items()})}")
 
 
 class _QuietLightningNotes(logging.Filter):

@@ -16,6 +16,7 @@ Splits are by scene, never by sample.
 from __future__ import annotations
 
 import functools
+import hashlib
 import io
 import json
 import logging
@@ -296,11 +297,19 @@ def write_dataset(
     source_info: dict[str, Any],
     workers: int = 0,
     progress: Callable[[str], None] | None = None,
+    partition: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
     """Write (or finish writing) a sharded dataset and its manifest; returns the manifest.
 
     ``load_scene(ref)`` turns a scene reference (a seed, a path) into a `Scene`; it must be
     picklable when ``workers > 1``. Finished shards of an earlier run with the same plan are kept.
+
+    ``partition=(i, n)`` writes only the planned shards ``k`` with ``k % n == i`` (one scheduler task of
+    n, e.g. a SLURM array task; any machines that share ``out``), records that in
+    ``partitions/part-<i>-of-<n>.json`` and writes no manifest: `merge_dataset` does, once every
+    partition is done. The plan (``plan.json``: every shard's split, index and scene references) is
+    the same for every partition and checked, so partitions of different sources or settings refuse
+    to mix. A one-process run and the merged partitions give the same shards byte for byte.
 
     With more than one shard to write, the first one is written in this process and measured: the
     expected size and time of the rest are reported (`progress`), and a dataset that would not fit on
@@ -328,9 +337,12 @@ def write_dataset(
     atomic_write_json(manifest_path, {**plan_info, "complete": False})
 
     jobs = plan_shards(refs_by_split, config.scenes_per_shard)
-    todo = [j for j in jobs if not shard_done(out, j)]
+    digest = _write_plan(out, plan_info, jobs, refs_by_split, config)
+    mine = jobs if partition is None else _partition_jobs(jobs, *partition)
+    todo = [j for j in mine if not shard_done(out, j)]
     say = progress or (lambda msg: log.info(msg))
-    say(f"{len(jobs)} shards planned, {len(jobs) - len(todo)} already done, writing {len(todo)}")
+    part = "" if partition is None else f" (partition {partition[0]} of {partition[1]}: {len(mine)} of them)"
+    say(f"{len(jobs)} shards planned{part}, {len(mine) - len(todo)} already done, writing {len(todo)}")
     t0 = time.perf_counter()
     total, offset = len(todo), 0
     if len(todo) > 1:
@@ -362,7 +374,81 @@ def write_dataset(
             r = _run_job(j, str(out), load_scene, config)
             say(f"[{k}/{total}] {r['split']}/{r['name']}: {r['samples']} samples")
     elapsed = time.perf_counter() - t0
+    if partition is not None:
+        i, n = partition
+        marker = {"digest": digest, "partition": i, "num_partitions": n, "shards": [f"{j.split}/{j.name}" for j in mine],
+                  "seconds_this_run": elapsed}
+        atomic_write_json(out / "partitions" / f"part-{i}-of-{n}.json", marker)
+        return marker
+    return _write_manifest(out, plan_info, jobs, refs_by_split, config, elapsed)
 
+
+def _partition_jobs(jobs: list[ShardJob], index: int, count: int) -> list[ShardJob]:
+    if count < 1 or not 0 <= index < count:
+        raise ValueError(f"partition must be in [0, num_partitions = {count}), got {index}")
+    return [j for k, j in enumerate(jobs) if k % count == index]
+
+
+def _write_plan(out: Path, plan_info: dict[str, Any], jobs: list[ShardJob], refs_by_split: dict[str, Sequence[Any]],
+                config: WriteConfig) -> str:
+    """Write ``plan.json`` (or check the one there) and return its digest."""
+    plan = {**json.loads(json.dumps(plan_info)),
+            "splits": {split: [str(r) for r in refs] for split, refs in refs_by_split.items()},
+            "jobs": [{"split": j.split, "index": j.index, "scene_refs": [str(r) for r in j.scene_refs]} for j in jobs],
+            "metric_data": {split: split_has_metric_data(split, config) for split in refs_by_split}}
+    digest = hashlib.sha256(json.dumps(plan, sort_keys=True).encode()).hexdigest()
+    path = out / "plan.json"
+    if path.is_file():
+        old = json.loads(path.read_text())
+        if old.get("digest") != digest:
+            raise ValueError(f"{path}: another plan (other scenes, splits or settings) was written into {out}; "
+                             "use the same command for every partition, or another --out folder")
+    else:
+        atomic_write_json(path, {**plan, "digest": digest})
+    return digest
+
+
+def merge_dataset(out: Path) -> dict[str, Any]:
+    """The manifest of a dataset written in partitions (``write_dataset(partition=...)``): every planned
+    shard must be there and every partition's record must carry the plan's digest; returns the manifest.
+    Errors name the missing shards and the partitions they belong to."""
+    out = Path(out)
+    path = out / "plan.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{out}: no plan.json (not a dataset written with --partition)")
+    plan = json.loads(path.read_text())
+    jobs = [ShardJob(j["split"], j["index"], j["scene_refs"]) for j in plan["jobs"]]
+    markers = [json.loads(p.read_text()) for p in sorted((out / "partitions").glob("part-*-of-*.json"))]
+    wrong = [m["partition"] for m in markers if m["digest"] != plan["digest"]]
+    if wrong:
+        raise ValueError(f"{out}: partitions {wrong} were written with another plan than {path}")
+    missing = [j for j in jobs if not shard_done(out, j)]
+    if missing:
+        counts = {m["num_partitions"] for m in markers} or {None}
+        n = counts.pop() if len(counts) == 1 else None
+        where = "" if n is None else f" (partitions {sorted({jobs.index(j) % n for j in missing})} of {n})"
+        names = ", ".join(f"{j.split}/{j.name}" for j in missing[:5])
+        raise ValueError(f"{out}: {len(missing)} of {len(jobs)} shards are not written yet{where}: {names}"
+                         f"{' ...' if len(missing) > 5 else ''}")
+    plan_info = {k: plan[k] for k in ("source", "write_config", "schema_version")}
+    refs = plan["splits"]
+    seconds = sum(m.get("seconds_this_run", 0.0) for m in markers)
+    manifest = _assemble_manifest(out, plan_info, jobs, refs, plan["metric_data"], seconds)
+    atomic_write_json(out / "manifest.json", manifest)
+    return manifest
+
+
+def _write_manifest(out: Path, plan_info: dict[str, Any], jobs: list[ShardJob], refs_by_split: dict[str, Sequence[Any]],
+                    config: WriteConfig, elapsed: float) -> dict[str, Any]:
+    metric = {split: split_has_metric_data(split, config) for split in refs_by_split}
+    manifest = _assemble_manifest(out, plan_info, jobs, refs_by_split, metric, elapsed)
+    atomic_write_json(out / "manifest.json", manifest)
+    return manifest
+
+
+def _assemble_manifest(out: Path, plan_info: dict[str, Any], jobs: list[ShardJob], refs_by_split: Mapping[str, Sequence[Any]],
+                       metric_data: Mapping[str, bool], elapsed: float) -> dict[str, Any]:
+    """The complete manifest from the finished shards' records."""
     manifest = {**plan_info, "complete": True, "splits": {}, "seconds_this_run": elapsed}
     for split in refs_by_split:
         shards, n, skipped, skipped_samples, status, repairs = [], 0, [], [], {}, {}
@@ -384,9 +470,8 @@ def write_dataset(
             "skipped_samples": skipped_samples,
             "drivable_status": status,
             "repairs": repairs,
-            "metric_data": split_has_metric_data(split, config),
+            "metric_data": bool(metric_data[split]),
         }
-    atomic_write_json(manifest_path, manifest)
     return manifest
 
 
