@@ -208,6 +208,7 @@ class TrajectoryGAN(ForecastTask):
             self.critic_step(batch, critic_opt)
             if self.critic_steps % self.hparams.n_critic == 0:
                 self.generator_step(batch, generator_opt)
+        self._broadcast_buffers()
         B = len(batch)
         self.log("train/critic_steps", float(self.critic_steps), on_step=True, on_epoch=False, batch_size=B)
         self.log("train/generator_steps", float(self.generator_steps), on_step=True, on_epoch=False, batch_size=B)
@@ -277,6 +278,16 @@ class TrajectoryGAN(ForecastTask):
         if use_variety:
             self.log("train/variety_loss", variety.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         return loss.detach()
+
+    def _broadcast_buffers(self) -> None:
+        """Give every rank rank 0's buffers (BatchNorm running statistics) after each step, as DDP's
+        ``broadcast_buffers`` does for modules called through it: the steps call the generator and critic
+        directly, so each rank's statistics would otherwise drift apart (and evaluation, which uses them,
+        with it)."""
+        if self.trainer.world_size <= 1 or not torch.distributed.is_initialized():
+            return
+        for buf in self.model.buffers():
+            torch.distributed.broadcast(buf, src=0)
 
     def _networks(self) -> tuple[Any, Any]:
         """The generator and critic the training steps call: the modules, or their ``torch.compile`` wrappers

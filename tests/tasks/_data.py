@@ -133,10 +133,16 @@ class TinyDataModule(LightningDataModule):
 
 
 class RankReport(Callback):
-    """Writes each rank's counters and weights to ``{out_dir}/rank{R}.pt`` at the end of training."""
+    """Writes each rank's counters, weights and the training samples it read (``meta`` scene/actor/step, where
+    batches carry them) to ``{out_dir}/rank{R}.pt`` at the end of training."""
 
     def __init__(self, out_dir: str) -> None:
         self.out_dir = out_dir
+        self.seen: list[tuple] = []
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        for m in getattr(batch, "meta", None) or []:
+            self.seen.append((m.get("scene_id"), m.get("actor_id"), m.get("timestep")))
 
     def on_train_end(self, trainer, pl_module) -> None:
         report = {
@@ -144,6 +150,8 @@ class RankReport(Callback):
             "generator_steps": pl_module.generator_steps,
             "global_step": trainer.global_step,
             "world_size": trainer.world_size,
+            "num_nodes": trainer.num_nodes,
+            "seen": list(self.seen),
             "state_dict": {k: v.detach().cpu().clone() for k, v in pl_module.state_dict().items()},
         }
         torch.save(report, f"{self.out_dir}/rank{trainer.global_rank}.pt")
