@@ -58,6 +58,9 @@ def _data_parser() -> ArgumentParser:
         p.add_argument("--partition", type=int, default=None,
                        help="write only partition I of --num_partitions (one scheduler task each; then `data merge`)")
         p.add_argument("--num_partitions", type=int, default=1, help="the number of partitions of the work")
+        p.add_argument("--executor", choices=["processes", "ray"], default="processes",
+                       help="run the shards as local processes (--workers) or as Ray tasks (pip install 'scgan-zoo[ray]'; "
+                            "the cluster from RAY_ADDRESS, else a local Ray)")
     merge = ArgumentParser(description="Check that every partition of a dataset written with --partition is done "
                            "and consistent, and write its manifest.")
     merge.add_argument("--out", type=Path, required=True, help="the dataset folder the partitions wrote")
@@ -93,12 +96,12 @@ def data_main(argv: list[str]) -> None:
         print(f"wrote {out / 'manifest.json'}: samples per split "
               f"{({k: v['samples'] for k, v in manifest['splits'].items()})}")
         return
-    index, count = args.pop("partition"), args.pop("num_partitions")
+    index, count, executor = args.pop("partition"), args.pop("num_partitions"), args.pop("executor")
     partition = None if index is None and count == 1 else (0 if index is None else index, count)
     if src == "synth":
         from scgan_zoo.data.build import SynthDatasetConfig, write_synthetic_dataset
 
-        manifest = write_synthetic_dataset(out, SynthDatasetConfig(**args), progress=print, partition=partition)
+        manifest = write_synthetic_dataset(out, SynthDatasetConfig(**args), progress=print, partition=partition, executor=executor)
     elif src == "ethucy":
         from scgan_zoo.data.build import EthUcyDatasetConfig, write_eth_ucy_dataset
 
@@ -110,14 +113,14 @@ def data_main(argv: list[str]) -> None:
             raise SystemExit(f"{root}: neither a scene folder (train/val/test) nor a folder of scene folders")
         for scene in scenes:
             dest = out if scene == root else out / scene.name
-            manifest = write_eth_ucy_dataset(scene, dest, config, progress=print, partition=partition)
+            manifest = write_eth_ucy_dataset(scene, dest, config, progress=print, partition=partition, executor=executor)
             _report(dest, manifest)
         return
     else:
         from scgan_zoo.data.build import Av2DatasetConfig, write_av2_dataset
 
         root = Path(args.pop("root"))
-        manifest = write_av2_dataset(root, out, Av2DatasetConfig(**args), progress=print, partition=partition)
+        manifest = write_av2_dataset(root, out, Av2DatasetConfig(**args), progress=print, partition=partition, executor=executor)
     _report(out, manifest)
 
 

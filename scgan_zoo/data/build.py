@@ -111,7 +111,7 @@ class SyntheticSceneLoader:
 
 
 def write_synthetic_dataset(out: Path, config: SynthDatasetConfig, progress=None,
-                            partition: tuple[int, int] | None = None) -> dict[str, Any]:
+                            partition: tuple[int, int] | None = None, executor: str = "processes") -> dict[str, Any]:
     """Write (or resume writing) the built-in synthetic dataset to ``out``; returns the manifest (with
     ``partition=(i, n)`` only that partition's shards and its record: `scgan_zoo.data.shards.write_dataset`)."""
     n_train, n_val, n_test = split_counts(config.scenes, config.val_fraction, config.test_fraction)
@@ -122,7 +122,7 @@ def write_synthetic_dataset(out: Path, config: SynthDatasetConfig, progress=None
     source = {"kind": "synthetic", "scenes": config.scenes, "seed": config.seed, "world": dict(config.world),
               "val_fraction": config.val_fraction, "test_fraction": config.test_fraction}
     return write_dataset(Path(out), refs, SyntheticSceneLoader(config.seed, dict(config.world)), wc, source,
-                         workers=config.workers, progress=progress, partition=partition)
+                         workers=config.workers, progress=progress, partition=partition, executor=executor)
 
 
 @dataclass
@@ -202,7 +202,7 @@ def av2_splits(root: Path, config: Av2DatasetConfig) -> dict[str, list[str]]:
 
 
 def write_av2_dataset(root: Path, out: Path, config: Av2DatasetConfig, progress=None,
-                      partition: tuple[int, int] | None = None) -> dict[str, Any]:
+                      partition: tuple[int, int] | None = None, executor: str = "processes") -> dict[str, Any]:
     """Convert (or resume converting) the Argoverse 2 scenarios under ``root`` into shards at ``out``
     (``partition=(i, n)``: only that partition's shards, see `scgan_zoo.data.shards.write_dataset`)."""
     root = Path(root).resolve()
@@ -213,7 +213,7 @@ def write_av2_dataset(root: Path, out: Path, config: Av2DatasetConfig, progress=
               "default_split": config.default_split, "val_fraction": config.val_fraction,
               "test_fraction": config.test_fraction, "scenarios": sum(len(v) for v in refs.values())}
     return write_dataset(Path(out), refs, Av2SceneLoader(), wc, source, workers=config.workers, progress=progress,
-                         partition=partition)
+                         partition=partition, executor=executor)
 
 
 @dataclass
@@ -271,7 +271,7 @@ class EthUcySceneLoader:
 
 
 def write_eth_ucy_dataset(root: Path, out: Path, config: EthUcyDatasetConfig, progress=None,
-                          partition: tuple[int, int] | None = None) -> dict[str, Any]:
+                          partition: tuple[int, int] | None = None, executor: str = "processes") -> dict[str, Any]:
     """Convert (or resume converting) one ETH/UCY leave-one-out scene folder into shards at ``out``."""
     from scgan_zoo.sources.eth_ucy import find_split_files
 
@@ -282,7 +282,7 @@ def write_eth_ucy_dataset(root: Path, out: Path, config: EthUcyDatasetConfig, pr
                      train_metric_data=config.train_metric_data)
     source = {"kind": "eth_ucy", "root": str(root), "scene": root.name, "files": {k: len(v) for k, v in refs.items()}}
     return write_dataset(Path(out), refs, EthUcySceneLoader(config.skip_bad), wc, source, workers=config.workers,
-                         progress=progress, partition=partition)
+                         progress=progress, partition=partition, executor=executor)
 
 
 __all__ = ["Av2DatasetConfig", "write_av2_dataset", "EthUcyDatasetConfig", "write_eth_ucy_dataset", "SynthDatasetConfig", "write_synthetic_dataset", "split_counts", "default_drivable_field"]

@@ -298,6 +298,7 @@ def write_dataset(
     workers: int = 0,
     progress: Callable[[str], None] | None = None,
     partition: tuple[int, int] | None = None,
+    executor: str = "processes",
 ) -> dict[str, Any]:
     """Write (or finish writing) a sharded dataset and its manifest; returns the manifest.
 
@@ -310,6 +311,10 @@ def write_dataset(
     partition is done. The plan (``plan.json``: every shard's split, index and scene references) is
     the same for every partition and checked, so partitions of different sources or settings refuse
     to mix. A one-process run and the merged partitions give the same shards byte for byte.
+
+    ``executor="ray"`` runs the shards as Ray tasks instead of local processes (``workers`` is then unused):
+    on the cluster ``ray.init()`` finds (``RAY_ADDRESS`` or a running local one), else a local Ray; every
+    task needs the sources and ``out`` at the same paths (a shared file system). Same shards again.
 
     With more than one shard to write, the first one is written in this process and measured: the
     expected size and time of the rest are reported (`progress`), and a dataset that would not fit on
@@ -350,7 +355,11 @@ def write_dataset(
         r = _run_job(first, str(out), load_scene, config)
         say(f"[1/{total}] {r['split']}/{r['name']}: {r['samples']} samples")
         check_space(out, first, r, todo, workers, say)
-    if workers > 1 and len(todo) > 1:
+    if executor not in ("processes", "ray"):
+        raise ValueError(f"executor must be 'processes' or 'ray', got {executor!r}")
+    if executor == "ray" and todo:
+        _run_on_ray(todo, out, load_scene, config, say, offset, total)
+    elif workers > 1 and len(todo) > 1:
         # Workers die with this process and leave Ctrl-C to it (scgan_zoo.processes); on any exception
         # here, KeyboardInterrupt included, the pool is stopped at once and the workers' partial shards
         # (temporary files) are removed: only complete shards stay, and a rerun resumes.
@@ -381,6 +390,26 @@ def write_dataset(
         atomic_write_json(out / "partitions" / f"part-{i}-of-{n}.json", marker)
         return marker
     return _write_manifest(out, plan_info, jobs, refs_by_split, config, elapsed)
+
+
+def _run_on_ray(todo: list[ShardJob], out: Path, load_scene: SceneLoader, config: WriteConfig,
+                say: Callable[[str], None], offset: int, total: int) -> None:
+    """The shards as Ray tasks (`write_dataset`'s ``executor="ray"``); a failed task raises here, and the
+    shards already written stay for a rerun."""
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError("executor='ray' needs Ray: pip install 'scgan-zoo[ray]'") from e
+    if not ray.is_initialized():
+        ray.init(include_dashboard=False, log_to_driver=False)
+    task = ray.remote(_run_job)
+    pending = [task.remote(j, str(out), load_scene, config) for j in todo]
+    k = offset
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        r = ray.get(done[0])
+        k += 1
+        say(f"[{k}/{total}] {r['split']}/{r['name']}: {r['samples']} samples (ray)")
 
 
 def _partition_jobs(jobs: list[ShardJob], index: int, count: int) -> list[ShardJob]:

@@ -62,3 +62,15 @@ def test_merge_refuses_missing_or_mixed_partitions(av2_sample: Path, tmp_path: P
     run = subprocess.run([sys.executable, "-m", "scgan_zoo", "data", "merge", "--out", str(out)],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode != 0 and "not written yet" in run.stderr
+
+
+def test_ray_executor_gives_the_same_shards(av2_sample: Path, tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray")
+    reference = write_av2_dataset(av2_sample, tmp_path / "one", Av2DatasetConfig(**SETTINGS))
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)  # a local Ray, in this test only
+    try:
+        on_ray = write_av2_dataset(av2_sample, tmp_path / "ray", Av2DatasetConfig(**SETTINGS), executor="ray")
+    finally:
+        ray.shutdown()
+    assert _without_timing(on_ray) == _without_timing(reference)
+    assert _shards(tmp_path / "ray") == _shards(tmp_path / "one")
