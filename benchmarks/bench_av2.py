@@ -11,6 +11,8 @@
 * ``reference_synthetic``: the same builder and geometry on synthetic scenes, for comparison.
 * ``read``: samples/s reading the converted shards back through `TrajectoryDataModule` (decode and
   collate), with 0 workers.
+* ``train_split``: every scenario converted as train, as lean training shards (the default) and with the
+  metric keys (``--train_metric_data true``): seconds per scenario and bytes per sample of both.
 
 Defaults are the paper's: 300 x 300 raster at 0.2 m, the default 300 x 200 distance field at 0.5 m,
 every step of every moving vehicle (``time_stride 1``).
@@ -116,9 +118,21 @@ def main(argv: list[str] | None = None) -> dict:
         dm = TrajectoryDataModule(root=str(out), batch_size=args.batch_size, num_workers=0)
         n_read, t0 = 0, time.perf_counter()
         for split in SPLITS:
-            for batch in dm._loader(split, train=False):
+            for batch in dm._loader(split, train=False, metrics=split != "train"):  # train: lean shards
                 n_read += len(batch)
         read_s = time.perf_counter() - t0
+        # every scenario as train, without and with the metric keys (what lean training shards save)
+        train_only = {}
+        for label, metric in (("lean", False), ("with_metric_keys", True)):
+            c = Av2DatasetConfig(**{**cfg.__dict__, "split": "by_folder", "default_split": "train",
+                                    "train_metric_data": metric})
+            t0 = time.perf_counter()
+            m = write_av2_dataset(root, tmp / f"train_{label}", c)
+            sec = time.perf_counter() - t0
+            n = m["splits"]["train"]["samples"]
+            size = sum(f.stat().st_size for f in (tmp / f"train_{label}").rglob("shard-*.tar"))
+            train_only[label] = {"seconds_per_scenario": round(sec / len(paths), 2),
+                                 "samples_per_s_per_core": round(n / sec, 1), "bytes_per_sample": round(size / max(n, 1))}
     finally:
         if args.out is None:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -149,6 +163,7 @@ def main(argv: list[str] | None = None) -> dict:
             "drivable_status": status,
             "bytes_per_sample": round(n_bytes / max(n_samples, 1)),
         },
+        "train_split": train_only,
         "read_scenario_s": round(read_scenario_s, 3),
         "stages_ms_per_sample": {k: (round(1e3 * v, 2) if k != "profiled_samples" else v) for k, v in stages.items()},
         "stages_vs_convert": round(per_sample_parts / per_sample_convert, 3),

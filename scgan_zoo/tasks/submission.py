@@ -217,7 +217,7 @@ def score_submission(path: str | os.PathLike, root: str | os.PathLike, ks: tuple
     sub = read_submission(path)
     files = {p.parent.name: p for p in find_scenarios(Path(root))}
     board = leaderboard_metrics(ks)
-    compliant = {k: [] for k in ks}  # per scenario: [tracks, k] bool, every point in the drivable area
+    compliant = {k: [0.0, 0] for k in ks}  # (modes with every point in the drivable area, modes)
     for sid, (probs, tracks) in sorted(sub.items()):
         if sid not in files:
             raise SubmissionError(f"{path}: scenario {sid} is not under {root}")
@@ -232,12 +232,19 @@ def score_submission(path: str | os.PathLike, root: str | os.PathLike, ks: tuple
             valid = data.tracks.valid[i, history_steps:history_steps + steps]
             if future.shape[0] != steps:
                 raise SubmissionError(f"{path}: scenario {sid} has {future.shape[0]} future steps, the submission {steps}")
-            board.update(torch.as_tensor(traj)[None], torch.as_tensor(probs)[None],
-                         torch.as_tensor(np.nan_to_num(future))[None], torch.as_tensor(valid)[None])
             inside = shapely.contains_xy(area, traj[..., 0], traj[..., 1])  # [K, T]; modes by probability
             for k in ks:
-                compliant[k].append(torch.as_tensor(inside[:k])[None])
-    dac = {f"dac_{k}": float(drivable_area_compliance(torch.cat(v))) for k, v in compliant.items()}
+                modes_k = torch.as_tensor(inside[:k])
+                compliant[k][0] += float(drivable_area_compliance(modes_k[None])) * modes_k.shape[0]
+                compliant[k][1] += modes_k.shape[0]
+            track_probs = probs
+            if traj.shape[0] < max(ks):  # fewer modes than scored: copies of the last one with probability 0,
+                pad = max(ks) - traj.shape[0]  # which change no metric (ties select the first mode)
+                traj = np.concatenate((traj, np.repeat(traj[-1:], pad, axis=0)))
+                track_probs = np.concatenate((probs, np.zeros(pad)))
+            board.update(torch.as_tensor(traj)[None], torch.as_tensor(track_probs)[None],
+                         torch.as_tensor(np.nan_to_num(future))[None], torch.as_tensor(valid)[None])
+    dac = {f"dac_{k}": c / n for k, (c, n) in compliant.items()}
     return {"scenarios": len(sub), **leaderboard_names(board.compute()), **dac}
 
 
