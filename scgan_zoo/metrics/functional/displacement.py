@@ -41,15 +41,9 @@ def _displacement_update(
     error (FDE); then mean or min over the K samples. Actors without an evaluated point are skipped.
     Returns ``(sum [] float64, count [] int64)``.
     """
-    _check_choice("point", point, ("avg", "final"))
     _check_choice("over_samples", over_samples, ("mean", "min"))
-    mask = _point_mask(_check_trajectories(preds, target, valid), point)  # [B, T]
-    err = displacement_errors(preds.double(), target.double())  # [B, K, T]
-    n = mask.sum(-1)  # [B]
-    # where(), not a product: unobserved ground truth may hold NaN
-    per_sample = torch.where(mask[:, None], err, 0.0).sum(-1) / n.clamp(min=1)[:, None]  # [B, K]
+    per_sample, counted = per_sample_errors(preds, target, valid, point)  # [B, K], [B]
     per_actor = per_sample.mean(-1) if over_samples == "mean" else per_sample.amin(-1)
-    counted = n > 0
     return per_actor[counted].sum(), counted.sum()
 
 
@@ -75,6 +69,7 @@ def per_sample_errors(preds: Tensor, target: Tensor, valid: Tensor | None = None
     mask = _point_mask(_check_trajectories(preds, target, valid), point)
     err = displacement_errors(preds.double(), target.double())
     n = mask.sum(-1)
+    # where(), not a product: unobserved ground truth may hold NaN
     return torch.where(mask[:, None], err, 0.0).sum(-1) / n.clamp(min=1)[:, None], n > 0
 
 

@@ -21,8 +21,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from scgan_zoo.metrics.functional._common import _check_trajectories, _mean_compute, _point_mask
-from scgan_zoo.metrics.functional.displacement import displacement_errors
+from scgan_zoo.metrics.functional._common import _check_trajectories, _mean_compute
+from scgan_zoo.metrics.functional.displacement import per_sample_errors
 
 FORECASTING_KEYS = ("min_ade", "min_fde", "miss_rate", "brier_min_fde")
 MISS_THRESHOLD = 2.0  # m, Argoverse's miss threshold at the final point
@@ -49,15 +49,11 @@ def _forecasting_update(
 ) -> tuple[dict[str, Tensor], Tensor]:
     """Sums over the actors of each metric ``{key: [] float64}`` and the number of actors counted (those
     with a valid final ground-truth point)."""
-    mask = _check_trajectories(modes, target, valid)
+    _check_trajectories(modes, target, valid)
     modes, p = top_k_modes(modes, probs, k)
-    err = displacement_errors(modes.double(), target.double())  # [B, k, T]
-    final = _point_mask(mask, "final")[:, -1]  # [B] actors with a valid final point
-    fde = err[:, :, -1]  # [B, k]
-    best = torch.where(final[:, None], fde, 0.0).argmin(1)  # [B]
-    n = mask.sum(-1).clamp(min=1)
-    ade = torch.where(mask[:, None], err, 0.0).sum(-1) / n[:, None]  # [B, k]
-    pick = best[:, None]
+    fde, final = per_sample_errors(modes, target, valid, "final")  # [B, k]; [B] actors with a final point
+    ade, _ = per_sample_errors(modes, target, valid, "avg")  # [B, k]
+    pick = fde.argmin(1)[:, None]
     min_fde, min_ade, p_best = fde.gather(1, pick)[:, 0], ade.gather(1, pick)[:, 0], p.double().gather(1, pick)[:, 0]
     per_actor = {"min_ade": min_ade, "min_fde": min_fde, "miss_rate": (min_fde > miss_threshold).double(),
                  "brier_min_fde": min_fde + (1.0 - p_best) ** 2}
