@@ -81,7 +81,13 @@ def evaluate(task: Any, dm: Any) -> dict[str, Any]:
     """Leaderboard metrics (overall and per manoeuvre) and ORD/ORFP of ``task`` on the test split."""
     from torchmetrics import MetricCollection
 
-    from scgan_zoo.metrics import BatchMetric, ByManoeuvre, LeaderboardFromSamples, OffRoadDistance, OffRoadFalsePositive
+    from scgan_zoo.metrics import (
+        BatchMetric,
+        ByManoeuvre,
+        LeaderboardFromSamples,
+        OffRoadDistance,
+        OffRoadFalsePositive,
+    )
     from scgan_zoo.tasks.randomness import seeded_rng, step_seed
 
     board, by_class = LeaderboardFromSamples(), ByManoeuvre(MetricCollection({"board": LeaderboardFromSamples()}))

@@ -62,7 +62,7 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     dm = TrajectoryDataModule(root=a.data, batch_size=a.batch_size, num_workers=0, shuffle_buffer=2000, seed=0)
     loader = dm.train_dataloader() if a.split == "train" else dm.val_dataloader()
-    batches = [b for _, b in zip(range(a.batches), loader)]
+    batches = [b for _, b in zip(range(a.batches), loader, strict=False)]  # the loader is longer
     torch.manual_seed(0)
     model = SocialLSTM(neighborhood_size=a.neighborhood_size, time_layout=batches[0].time_layout)
     zoo_s, zoo_losses = time_steps(model, batches, a.repeats)

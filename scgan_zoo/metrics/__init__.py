@@ -26,8 +26,8 @@ from scgan_zoo.metrics.forecasting import (
     leaderboard_metrics,
     leaderboard_names,
 )
-from scgan_zoo.metrics.manoeuvres import ByManoeuvre
 from scgan_zoo.metrics.functional import BoundaryRefinement, FieldLookup
+from scgan_zoo.metrics.manoeuvres import ByManoeuvre
 from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive
 
 __all__ = [

@@ -25,7 +25,6 @@ from scgan_zoo.tasks.lightning_compat import instantiated_by_cli
 from scgan_zoo.tasks.predict_writer import prediction_output
 from scgan_zoo.tasks.randomness import seeded_rng, step_seed
 
-
 LEADERBOARD_MODES = 6  # the modes made from the samples for the leaderboards' metrics (K = 1 and 6)
 
 

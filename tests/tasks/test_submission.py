@@ -12,7 +12,13 @@ from scgan_zoo.data import TrajectoryDataModule
 from scgan_zoo.data.build import Av2DatasetConfig, write_av2_dataset
 from scgan_zoo.models import ConstantVelocity
 from scgan_zoo.schema import AV2_BENCHMARK_LAYOUT
-from scgan_zoo.tasks import AV2SubmissionWriter, ForecastEvaluation, read_submission, score_submission, write_submission
+from scgan_zoo.tasks import (
+    AV2SubmissionWriter,
+    ForecastEvaluation,
+    read_submission,
+    score_submission,
+    write_submission,
+)
 from scgan_zoo.tasks.submission import SubmissionError, check_submission
 
 
