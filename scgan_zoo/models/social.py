@@ -380,11 +380,12 @@ class SocialLSTM(nn.Module):
 
 # ---------------------------------------------------------------------- Social-GAN
 class PoolHiddenNet(nn.Module):
-    """Social-GAN's pooling module: ``(hidden [B, A, H], pos [B, A, 2], present [B, A]) -> [B, A, D]``.
+    """Social-GAN's pooling module: ``(hidden [B, A, H], pos [B, A, 2], present [B, A]) -> [B, Q, D]``.
 
     For agent ``i``: ``max_j MLP([embed(p_j - p_i), h_j])`` over present agents ``j`` (``i`` included,
     as in sgan); zero rows for absent ``i``. MLP ``[embedding + H, mlp_dim, bottleneck_dim]``, ReLU
-    after each layer.
+    after each layer. ``queries`` (default all ``A``) pools for the first ``Q`` agents only: the pairs,
+    and so the cost, are ``B Q A`` instead of ``B A^2`` when only the target's vector is needed.
     """
 
     def __init__(self, embedding_dim: int, hidden_dim: int, mlp_dim: int, bottleneck_dim: int) -> None:
@@ -392,12 +393,15 @@ class PoolHiddenNet(nn.Module):
         self.spatial_embedding = nn.Linear(2, embedding_dim)
         self.mlp = mlp(embedding_dim + hidden_dim, [mlp_dim], bottleneck_dim, activation="relu", final_activation=True)
 
-    def forward(self, hidden: Tensor, pos: Tensor, present: Tensor) -> Tensor:
+    def forward(self, hidden: Tensor, pos: Tensor, present: Tensor, queries: int | None = None) -> Tensor:
         B, A, H = hidden.shape
-        rel = pos[:, None, :, :] - pos[:, :, None, :]  # [B, i, j, 2] = p_j - p_i
-        x = torch.cat((self.spatial_embedding(rel), hidden[:, None].expand(B, A, A, H)), dim=-1)
+        Q = A if queries is None else queries
+        if not 1 <= Q <= A:
+            raise ValueError(f"PoolHiddenNet: queries must be in [1, {A}] (the agents), got {queries}")
+        rel = pos[:, None, :, :] - pos[:, :Q, None, :]  # [B, i < Q, j, 2] = p_j - p_i
+        x = torch.cat((self.spatial_embedding(rel), hidden[:, None].expand(B, Q, A, H)), dim=-1)
         y = self.mlp(x).masked_fill(~present[:, None, :, None], torch.finfo(hidden.dtype).min)
-        return y.amax(dim=2) * present[..., None].to(y.dtype)
+        return y.amax(dim=2) * present[:, :Q, None].to(y.dtype)
 
 
 class SocialGANGenerator(nn.Module):
@@ -460,8 +464,9 @@ class SocialGANGenerator(nn.Module):
         self.apply(_kaiming_linear)
 
     def encode(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Noise-free part: decoder context ``[B, A, Hd - noise_dim]``, last velocity ``[B, A, 2]``,
-        positions at t_c ``[B, A, 2]``, active ``[B, A]``."""
+        """Noise-free part: decoder context ``[B, Q, Hd - noise_dim]``, last velocity ``[B, Q, 2]``,
+        positions at t_c ``[B, Q, 2]``, active ``[B, Q]`` of the agents that are decoded: all ``A`` with
+        ``pool_every_timestep``, else the target alone (``Q = 1``)."""
         pos, valid = agent_tracks(batch)
         B, A, S, _ = pos.shape
         vel, defined = masked_velocities(pos, valid, history_times(S, self.history_dt))
@@ -475,8 +480,11 @@ class SocialGANGenerator(nn.Module):
         active = valid[:, :, -1].clone()
         active[:, 0] = True  # the target's t_c position is the frame origin by construction
         end_pos = pos[:, :, -1]
-        pooled = self.pool_net(h, end_pos, active)
-        return self.context_mlp(torch.cat((h, pooled), dim=-1)), last_vel, end_pos, active
+        # Pool-once decoding only rolls the target out (`forward`), so only its pooled vector is needed.
+        Q = A if self.pool_every_timestep else 1
+        pooled = self.pool_net(h, end_pos, active, queries=Q)
+        context = self.context_mlp(torch.cat((h[:, :Q], pooled), dim=-1))
+        return context, last_vel[:, :Q], end_pos[:, :Q], active[:, :Q]
 
     def forward(self, batch: Batch, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
         """``[B, K, T, 2]`` target futures (actor frame, m). ``noise [B, K, noise_dim]`` sets K; when
@@ -497,9 +505,7 @@ class SocialGANGenerator(nn.Module):
                 raise ValueError(f"SocialGANGenerator: num_samples={num_samples} but noise has K={noise.shape[1]}")
             noise = noise.to(context)
         K = noise.shape[1]
-        if not self.pool_every_timestep:  # neighbours cannot affect the target after the encoder
-            context, last_vel, pos, active = context[:, :1], last_vel[:, :1], pos[:, :1], active[:, :1]
-        A = context.shape[1]
+        A = context.shape[1]  # agents decoded (`encode`)
 
         def expand(x: Tensor) -> Tensor:  # [B, ...] -> [B * K, ...], sample-major
             return x[:, None].expand(B, K, *x.shape[1:]).reshape(B * K, *x.shape[1:])

@@ -266,6 +266,35 @@ def test_pool_hidden_net_is_a_masked_max():
     assert torch.equal(out[0, 2], torch.zeros(5))
 
 
+def test_pool_hidden_net_queries_are_the_first_rows_of_the_full_pooling():
+    torch.manual_seed(0)
+    net = PoolHiddenNet(embedding_dim=4, hidden_dim=3, mlp_dim=8, bottleneck_dim=5)
+    pos, hidden = torch.randn(2, 5, 2), torch.randn(2, 5, 3)
+    present = torch.tensor([[True, True, False, True, True], [True, False, True, True, False]])
+    full = net(hidden, pos, present)
+    for q in (1, 3):
+        torch.testing.assert_close(net(hidden, pos, present, queries=q), full[:, :q])
+    with pytest.raises(ValueError, match="queries"):
+        net(hidden, pos, present, queries=6)
+
+
+def test_pool_once_generator_pools_for_the_target_only_with_the_same_output(monkeypatch):
+    torch.manual_seed(0)
+    gen = tiny_generator(pool_every_timestep=False)
+    batch = random_batch(3, max_neighbors=4)
+    noise = torch.randn(3, 2, 4)
+    fast = gen(batch, noise=noise)
+    full_forward, asked = PoolHiddenNet.forward, []
+
+    def every_row(self, hidden, pos, present, queries=None):  # pool for all agents, then keep the asked rows
+        asked.append(queries)
+        return full_forward(self, hidden, pos, present)[:, : queries or hidden.shape[1]]
+
+    monkeypatch.setattr(PoolHiddenNet, "forward", every_row)
+    torch.testing.assert_close(gen(batch, noise=noise), fast)
+    assert asked == [1]
+
+
 @pytest.mark.parametrize("pool_every_timestep", [False, True])
 @pytest.mark.parametrize("make", [no_neighbor_batch, batch_with_neighbor, lambda: random_batch(3, max_neighbors=4)])
 def test_social_gan_shapes(make, pool_every_timestep):
