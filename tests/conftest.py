@@ -22,7 +22,7 @@ AV2_SAMPLE = Path(
 ).resolve()
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def av2_sample() -> Path:
     """The shared Argoverse 2 sample folder; skips only when it is absent."""
     if not AV2_SAMPLE.is_dir():

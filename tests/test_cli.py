@@ -1,7 +1,8 @@
 """The command line end to end: ``data synth`` / ``data av2`` and fit -> validate -> predict on real data.
 
-Every command runs as ``python -m scgan_zoo ...`` in a subprocess, except the help/print_config
-checks (in-process through `scgan_zoo.cli.main`, which is what ``__main__`` calls).
+``data synth`` and the short-error check run as ``python -m scgan_zoo ...`` in a subprocess; the others
+in-process through `scgan_zoo.cli.main` (what ``__main__`` calls), which saves a torch + Lightning
+start-up per command.
 """
 
 from __future__ import annotations
@@ -33,6 +34,13 @@ def run(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
                           timeout=300)
     assert proc.returncode == 0, f"{args}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     return proc
+
+
+def invoke(capsys: pytest.CaptureFixture, *args: str) -> str:
+    """``python -m scgan_zoo ARGS`` in this process; its stdout + stderr."""
+    main(list(args))
+    out = capsys.readouterr()
+    return out.out + out.err
 
 
 def help_text(capsys: pytest.CaptureFixture, *args: str) -> str:
@@ -67,7 +75,7 @@ def test_print_config_shows_paper_settings(capsys: pytest.CaptureFixture) -> Non
 
 
 # ----------------------------------------------------------------------------- data commands
-def test_data_synth_writes_shards(tmp_path: Path) -> None:
+def test_data_synth_writes_shards(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "synth"
     proc = run("data", "synth", "--out", str(out), "--scenes", "3", "--seed", "1", "--time_stride", "20",
                "--scenes_per_shard", "1", "--world", "{num_vehicles: [3, 4], num_steps: 60}", *TINY_DATA)
@@ -76,9 +84,9 @@ def test_data_synth_writes_shards(tmp_path: Path) -> None:
     assert f"samples per split {counts}" in proc.stdout and all(v > 0 for v in counts.values())
     assert m["source"]["seed"] == 1 and m["source"]["world"] == {"num_vehicles": [3, 4], "num_steps": 60}
     assert m["write_config"]["sample"]["raster"]["height"] == 32
-    again = run("data", "synth", "--out", str(out), "--scenes", "3", "--seed", "1", "--time_stride", "20",
-                "--scenes_per_shard", "1", "--world", "{num_vehicles: [3, 4], num_steps: 60}", *TINY_DATA)
-    assert "3 already done, writing 0" in again.stdout  # resumable: nothing left to do
+    again = invoke(capsys, "data", "synth", "--out", str(out), "--scenes", "3", "--seed", "1", "--time_stride", "20",
+                   "--scenes_per_shard", "1", "--world", "{num_vehicles: [3, 4], num_steps: 60}", *TINY_DATA)
+    assert "3 already done, writing 0" in again  # resumable: nothing left to do
 
 
 @pytest.fixture(autouse=True)
@@ -94,8 +102,8 @@ def av2_data(tmp_path_factory) -> Path:
     if not AV2_SAMPLE.is_dir():
         pytest.skip(f"Argoverse 2 sample not found at {AV2_SAMPLE}")
     out = tmp_path_factory.mktemp("cli_av2") / "av2"
-    run("data", "av2", "--root", str(AV2_SAMPLE), "--out", str(out), "--split", "hash", "--val_fraction", "0.34",
-        "--test_fraction", "0.33", "--time_stride", "10", "--scenes_per_shard", "1", *TINY_DATA)
+    main(["data", "av2", "--root", str(AV2_SAMPLE), "--out", str(out), "--split", "hash", "--val_fraction", "0.34",
+        "--test_fraction", "0.33", "--time_stride", "10", "--scenes_per_shard", "1", *TINY_DATA])
     return out
 
 
@@ -114,7 +122,7 @@ TINY_SCGAN = dict(
 )
 
 
-def test_fit_validate_predict_on_real_data(av2_data: Path, tmp_path: Path) -> None:
+def test_fit_validate_predict_on_real_data(av2_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     runs = tmp_path / "runs"
     config = {
         "seed_everything": 0,
@@ -142,7 +150,7 @@ def test_fit_validate_predict_on_real_data(av2_data: Path, tmp_path: Path) -> No
     cfg_path = tmp_path / "tiny.yaml"
     cfg_path.write_text(yaml.safe_dump(config))
     # The model's geometry override on the command line works too (it is the one in the YAML here).
-    run("fit", "--config", str(cfg_path), "--model.init_args.model.init_args.sigma", "2.0")
+    invoke(capsys, "fit", "--config", str(cfg_path), "--model.init_args.model.init_args.sigma", "2.0")
 
     last = runs / "ckpt" / "last.ckpt"
     assert last.is_file()
@@ -153,11 +161,11 @@ def test_fit_validate_predict_on_real_data(av2_data: Path, tmp_path: Path) -> No
     gen_steps = [float(r["train/generator_steps"]) for r in rows if r.get("train/generator_steps")]
     assert max(gen_steps) == 2
 
-    val = run("validate", "--config", str(cfg_path), "--ckpt_path", str(last))
-    assert any(k in val.stdout for k in val_keys), val.stdout[-2000:]
+    val = invoke(capsys, "validate", "--config", str(cfg_path), "--ckpt_path", str(last))
+    assert any(k in val for k in val_keys), val[-2000:]
 
-    pred = run("predict", "--config", str(cfg_path), "--ckpt_path", str(last))
-    assert f"prediction files in {(runs / 'pred').resolve()}" in pred.stdout  # says where it wrote
+    pred = invoke(capsys, "predict", "--config", str(cfg_path), "--ckpt_path", str(last))
+    assert f"prediction files in {(runs / 'pred').resolve()}" in pred  # says where it wrote
     preds = read_predictions(runs / "pred")
     n_val = read_manifest(av2_data)["splits"]["val"]["samples"]
     assert preds["samples"].shape == (n_val, 3, 8, 2) and preds["samples"].dtype == np.float32

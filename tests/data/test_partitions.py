@@ -34,8 +34,16 @@ def _without_timing(manifest: dict) -> dict:
     return {k: v for k, v in manifest.items() if k != "seconds_this_run"}
 
 
-def test_three_partitions_in_separate_processes_equal_one_process(av2_sample: Path, tmp_path: Path) -> None:
-    reference = write_av2_dataset(av2_sample, tmp_path / "one", Av2DatasetConfig(**SETTINGS))
+@pytest.fixture(scope="module")
+def one_process(av2_sample: Path, tmp_path_factory) -> tuple[dict, dict[str, bytes]]:
+    """The reference: the sample converted by one process (manifest without timing, shard bytes)."""
+    root = tmp_path_factory.mktemp("one_process")
+    manifest = write_av2_dataset(av2_sample, root, Av2DatasetConfig(**SETTINGS))
+    return _without_timing(manifest), _shards(root)
+
+
+def test_three_partitions_in_separate_processes_equal_one_process(av2_sample: Path, tmp_path: Path, one_process) -> None:
+    reference, reference_shards = one_process
     out = tmp_path / "parts"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     procs = [subprocess.Popen(_cli_args(av2_sample, out, partition=i, num_partitions=3), env=env,
@@ -45,8 +53,8 @@ def test_three_partitions_in_separate_processes_equal_one_process(av2_sample: Pa
     assert "data merge --out" in logs[0]
     assert not json.loads((out / "manifest.json").read_text())["complete"]  # no partition finishes the dataset
     merged = merge_dataset(out)
-    assert _without_timing(merged) == _without_timing(reference)
-    assert _shards(out) == _shards(tmp_path / "one") and len(_shards(out)) == 3
+    assert _without_timing(merged) == reference
+    assert _shards(out) == reference_shards and len(reference_shards) == 3
     assert sorted(p.name for p in (out / "partitions").iterdir()) == [f"part-{i}-of-3.json" for i in range(3)]
 
 
@@ -64,13 +72,13 @@ def test_merge_refuses_missing_or_mixed_partitions(av2_sample: Path, tmp_path: P
     assert run.returncode != 0 and "not written yet" in run.stderr
 
 
-def test_ray_executor_gives_the_same_shards(av2_sample: Path, tmp_path: Path) -> None:
+def test_ray_executor_gives_the_same_shards(av2_sample: Path, tmp_path: Path, one_process) -> None:
     ray = pytest.importorskip("ray")
-    reference = write_av2_dataset(av2_sample, tmp_path / "one", Av2DatasetConfig(**SETTINGS))
+    reference, reference_shards = one_process
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)  # a local Ray, in this test only
     try:
         on_ray = write_av2_dataset(av2_sample, tmp_path / "ray", Av2DatasetConfig(**SETTINGS), executor="ray")
     finally:
         ray.shutdown()
-    assert _without_timing(on_ray) == _without_timing(reference)
-    assert _shards(tmp_path / "ray") == _shards(tmp_path / "one")
+    assert _without_timing(on_ray) == reference
+    assert _shards(tmp_path / "ray") == reference_shards

@@ -126,11 +126,10 @@ def test_score_rejects_a_scenario_not_in_the_folder(av2_sample, tmp_path) -> Non
         score_submission(tmp_path / "s.parquet", av2_sample)
 
 
-def test_the_score_command_prints_the_metrics(av2_sample, tmp_path) -> None:
+def test_the_score_command_prints_the_metrics(av2_sample, tmp_path, capsys) -> None:
     import json
-    import subprocess
-    import sys
 
+    from scgan_zoo.cli import main
     from scgan_zoo.sources.argoverse2 import find_scenarios, load_tracks
 
     data = load_tracks(find_scenarios(av2_sample)[0])
@@ -138,12 +137,10 @@ def test_the_score_command_prints_the_metrics(av2_sample, tmp_path) -> None:
     truth = data.tracks.states[i, 50:110, :2]
     sub = {data.scenario_id: (np.array([1.0]), {data.focal_track_id: truth[None] + np.array([0.0, 1.0])})}
     path = write_submission(sub, tmp_path / "sub.parquet")
-    run = subprocess.run([sys.executable, "-m", "scgan_zoo", "score", "--predictions", str(path), "--root", str(av2_sample)],
-                         capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr[-2000:]
-    out = json.loads(run.stdout)
+    main(["score", "--predictions", str(path), "--root", str(av2_sample)])  # in-process: what __main__ calls
+    out = json.loads(capsys.readouterr().out)
     assert out["scenarios"] == 1 and out["min_fde_6"] == pytest.approx(1.0) and out["min_ade_1"] == pytest.approx(1.0)
     assert out["miss_rate_6"] == 0.0
-    bad = subprocess.run([sys.executable, "-m", "scgan_zoo", "score", "--predictions", str(tmp_path / "missing.parquet"),
-                          "--root", str(av2_sample)], capture_output=True, text=True, timeout=120)
-    assert bad.returncode != 0 and "missing.parquet" in bad.stderr
+    with pytest.raises(SystemExit) as bad:
+        main(["score", "--predictions", str(tmp_path / "missing.parquet"), "--root", str(av2_sample)])
+    assert "missing.parquet" in str(bad.value.code)
