@@ -55,6 +55,29 @@ def eligible_targets(scene: Scene, config: SampleConfig, time_stride: int = 1) -
     return out
 
 
+def sample_meta(
+    scene: Scene, actor: int, t: int, origin: np.ndarray, heading: float, config: SampleConfig, drivable_status: str
+) -> dict[str, Any]:
+    """A sample's ``meta`` entry: where it comes from (scene, actor, time step), its actor frame in the world
+    (``origin_world`` in m, ``heading_world`` in rad), the raster / field geometry and the time layout."""
+    tracks = scene.tracks
+    return {
+        "source": scene.source,
+        "scene_id": scene.scene_id,
+        "actor_id": tracks.ids[actor],
+        "object_type": tracks.object_types[actor],
+        "timestep": int(t),
+        "timestamp": float(scene.timestamps[t]),
+        "city": scene.city,
+        "origin_world": [float(origin[0]), float(origin[1])],
+        "heading_world": float(heading),
+        "raster_geometry": config.raster.to_dict(),
+        "drivable_dist_geometry": config.drivable_field.to_dict(),
+        "drivable_status": drivable_status,
+        "time_layout": config.time_layout.to_dict(),
+    }
+
+
 class SampleBuilder:
     """Builds samples of one scene; per-scene precomputation (raster layers, lane polygons) is shared."""
 
@@ -97,21 +120,7 @@ class SampleBuilder:
             region_actor = to_actor_frame(region, origin, heading)
             drivable = {"drivable": region_actor, **drivable_field(region_actor, cfg.drivable_field).sample_entries()}
 
-        meta = {
-            "source": self.scene.source,
-            "scene_id": self.scene.scene_id,
-            "actor_id": tracks.ids[actor],
-            "object_type": tracks.object_types[actor],
-            "timestep": int(t),
-            "timestamp": float(self.scene.timestamps[t]),
-            "city": self.scene.city,
-            "origin_world": [float(origin[0]), float(origin[1])],
-            "heading_world": heading,
-            "raster_geometry": cfg.raster.to_dict(),
-            "drivable_dist_geometry": cfg.drivable_field.to_dict(),
-            "drivable_status": status,
-            "time_layout": cfg.time_layout.to_dict(),
-        }
+        meta = sample_meta(self.scene, actor, t, origin, heading, cfg, status)
         return {
             "raster": self.rasterizer.render(actor, t),
             "history": history.astype(np.float32),

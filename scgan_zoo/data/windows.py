@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import shapely
 
-from scgan_zoo.data.samples import track_offsets
+from scgan_zoo.data.samples import sample_meta, track_offsets
 from scgan_zoo.geometry import world_to_actor, wrap_angle
 from scgan_zoo.render.distance_field import drivable_field
 from scgan_zoo.scene import HEADING, Scene, X, Y, states_from_positions
@@ -95,22 +95,7 @@ class WindowSampleBuilder:
             neighbors[: len(others)] = self._to_actor_frame(self._history_states(others, t), origin, heading)
             neighbors_valid[: len(others)] = True
 
-        meta = {
-            "source": self.scene.source,
-            "scene_id": self.scene.scene_id,
-            "actor_id": tracks.ids[actor],
-            "object_type": tracks.object_types[actor],
-            "timestep": int(t),
-            "timestamp": float(self.scene.timestamps[t]),
-            "city": self.scene.city,
-            "origin_world": [float(origin[0]), float(origin[1])],
-            "heading_world": heading,
-            "raster_geometry": cfg.raster.to_dict(),
-            "drivable_dist_geometry": cfg.drivable_field.to_dict(),
-            "drivable_status": "no_map",
-            "time_layout": cfg.time_layout.to_dict(),
-            "window": f"{self.scene.scene_id}:{t}",
-        }
+        meta = {**sample_meta(self.scene, actor, t, origin, heading, cfg, "no_map"), "window": f"{self.scene.scene_id}:{t}"}
         return {
             "raster": self.blank_raster,
             "history": self._to_actor_frame(own, origin, heading).astype(np.float32),
