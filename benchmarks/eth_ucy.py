@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import importlib.util
 import io
 import json
@@ -147,8 +146,6 @@ def selected_checkpoint(work: Path) -> Path | None:
 
 def run_one(scene: str, model: str, opts: argparse.Namespace, data_root: Path, out: Path) -> dict[str, Any]:
     """Fit (resuming), select on val, evaluate val and test; returns the run record (also written to JSON)."""
-    from scgan_zoo.cli import cli_main
-
     result_path = out / "runs" / f"{scene}.{model}.json"
     work = opts.work_dir / "eth_ucy" / f"{scene}.{model}"
     args = run_args(model, opts, data_root, work)
@@ -157,28 +154,12 @@ def run_one(scene: str, model: str, opts: argparse.Namespace, data_root: Path, o
         if old.get("cli_args") == args:
             return old
         raise SystemExit(f"{result_path}: exists from a run with other arguments; delete it or use another --out")
-    torch.set_num_threads(opts.threads)
-    argv, sys.argv = sys.argv, sys.argv[:1]
-    try:
-        cli = cli_main(args, run=False)
-    finally:
-        sys.argv = argv
-    trainer, task, dm = cli.trainer, cli.model, cli.datamodule
-    digest = hashlib.sha1(json.dumps(args).encode()).hexdigest()[:12]
-    final = work / f"final-{digest}.ckpt"
+    cli = paper_tables.make_cli(args, opts.threads)
+    task, dm = cli.model, cli.datamodule
+    final = paper_tables.final_checkpoint(work, args)
     fit_s = 0.0
     if model not in UNTRAINED and not final.is_file():
-        last, stamp = work / "last.ckpt", work / "args.json"
-        if last.is_file() and (not stamp.is_file() or json.loads(stamp.read_text()) != args):
-            raise SystemExit(f"{last}: a checkpoint of a run with other arguments; delete {work}")
-        atomic_write_text(stamp, json.dumps(args) + "\n")
-        resume = str(last) if last.is_file() else None
-        print(f"[{scene}.{model}] fit{' (resumed)' if resume else ''}: {' '.join(args)}", file=sys.stderr)
-        t0 = time.perf_counter()
-        trainer.fit(task, datamodule=dm, ckpt_path=resume)
-        fit_s = time.perf_counter() - t0
-        trainer.save_checkpoint(final.with_suffix(".ckpt.tmp"))
-        final.with_suffix(".ckpt.tmp").replace(final)
+        fit_s = paper_tables.fit_resumable(cli, args, work, f"{scene}.{model}")
     chosen, selected_step = None, None
     if model not in UNTRAINED:
         chosen = selected_checkpoint(work) or final

@@ -218,27 +218,59 @@ def _evaluate(trainer: Any, model: Any, dm: Any, split: str) -> dict[str, float]
     return {k.removeprefix(f"{split}/"): float(v) for k, v in sorted(metrics.items())}
 
 
+def make_cli(args: list[str], threads: int) -> Any:
+    """The CLI object of ``python -m scgan_zoo fit <args>`` (not run), with ``threads`` torch CPU threads."""
+    from scgan_zoo.cli import cli_main
+
+    torch.set_num_threads(threads)
+    argv, sys.argv = sys.argv, sys.argv[:1]  # the CLI parses `args` only, not this script's arguments
+    try:
+        return cli_main(args, run=False)
+    finally:
+        sys.argv = argv
+
+
+def final_checkpoint(work: Path, args: list[str]) -> Path:
+    """Where the run of these CLI arguments leaves its final checkpoint (named by their digest)."""
+    return work / f"final-{hashlib.sha1(json.dumps(args).encode()).hexdigest()[:12]}.ckpt"
+
+
+def fit_resumable(cli: Any, args: list[str], work: Path, label: str) -> float:
+    """``cli.trainer.fit`` resuming from ``work/last.ckpt`` and ending with `final_checkpoint`; returns seconds.
+
+    ``work/args.json`` stamps the arguments a run's checkpoints belong to: a ``last.ckpt`` of other
+    arguments, or without a stamp (it cannot be checked), is refused rather than resumed as this run.
+    """
+    last, stamp = work / "last.ckpt", work / "args.json"
+    if last.is_file() and (not stamp.is_file() or json.loads(stamp.read_text()) != args):
+        why = "has no args.json to check it against" if not stamp.is_file() else "is of a run with other arguments"
+        raise SystemExit(f"{last} {why}; delete {work} (or use another --name / --work-dir)")
+    atomic_write_text(stamp, json.dumps(args) + "\n")
+    resume = str(last) if last.is_file() else None
+    print(f"[{label}] fit{' (resumed)' if resume else ''}: {' '.join(args)}", file=sys.stderr)
+    t0 = time.perf_counter()
+    cli.trainer.fit(cli.model, datamodule=cli.datamodule, ckpt_path=resume)
+    seconds = time.perf_counter() - t0
+    final = final_checkpoint(work, args)
+    tmp = final.with_suffix(".ckpt.tmp")
+    cli.trainer.save_checkpoint(tmp)
+    os.replace(tmp, final)
+    return seconds
+
+
 def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int, steps: int,
             lrs: tuple[float, float] | None, evaluate: tuple[str, ...] = ("val", "test")) -> dict[str, Any]:
     """Fit (resuming from this run's last checkpoint; skipped when its final checkpoint exists) and evaluate one
     run; returns its record, written atomically to ``result_path``."""
-    from scgan_zoo.cli import cli_main
-
     work = opts.work_dir / opts.name / result_path.stem
     args = run_args(config, opts, work, seed, steps, lrs)
-    digest = hashlib.sha1(json.dumps(args).encode()).hexdigest()[:12]
-    ckpt = work / f"final-{digest}.ckpt"
+    ckpt = final_checkpoint(work, args)
     if result_path.is_file():
         old = json.loads(result_path.read_text())
         if old.get("cli_args") == args:
             return old
         raise SystemExit(f"{result_path}: exists from a run with other arguments; delete it or use another --out/--name")
-    torch.set_num_threads(opts.threads)
-    argv, sys.argv = sys.argv, sys.argv[:1]  # the CLI parses `args` only (as `python -m scgan_zoo fit <args>`)
-    try:
-        cli = cli_main(args, run=False)
-    finally:
-        sys.argv = argv
+    cli = make_cli(args, opts.threads)
     trainer, model, dm = cli.trainer, cli.model, cli.datamodule
     fit_s = 0.0
     if config in UNTRAINED:
@@ -247,20 +279,7 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int,
         print(f"[{result_path.stem}] evaluating the checkpoint {ckpt}", file=sys.stderr)
         model = type(model).load_from_checkpoint(ckpt, map_location="cpu")
     else:
-        last, stamp = work / "last.ckpt", work / "args.json"
-        if last.is_file() and stamp.is_file() and json.loads(stamp.read_text()) != args:
-            raise SystemExit(f"{last}: a checkpoint of a run with other arguments; delete {work} or use another --name")
-        if last.is_file() and not stamp.is_file():
-            print(f"[{result_path.stem}] {last} has no args.json (an older run): resuming it as this run", file=sys.stderr)
-        atomic_write_text(stamp, json.dumps(args) + "\n")
-        resume = str(last) if last.is_file() else None
-        print(f"[{result_path.stem}] fit{' (resumed)' if resume else ''}: {' '.join(args)}", file=sys.stderr)
-        t0 = time.perf_counter()
-        trainer.fit(model, datamodule=dm, ckpt_path=resume)
-        fit_s = time.perf_counter() - t0
-        tmp = ckpt.with_suffix(".ckpt.tmp")
-        trainer.save_checkpoint(tmp)
-        os.replace(tmp, ckpt)
+        fit_s = fit_resumable(cli, args, work, result_path.stem)
     log_rows = copy_training_log(work, result_path.with_suffix(".metrics.csv")) if config not in UNTRAINED else 0
     t0 = time.perf_counter()
     results = {split: _evaluate(trainer, model, dm, split) for split in evaluate}

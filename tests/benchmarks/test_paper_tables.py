@@ -77,3 +77,36 @@ def test_only_seeds_picks_from_the_seeds_of_each_model() -> None:
     opts.only_seeds = [2]
     assert paper_tables.seeds_to_run("scgan", opts) == [2]
     assert paper_tables.seeds_to_run("gan_no_scene", opts) == []
+
+
+class _FakeTrainer:
+    """Records `fit` calls and writes a checkpoint file where `save_checkpoint` is asked to."""
+
+    def __init__(self) -> None:
+        self.resumed_from: list[str | None] = []
+
+    def fit(self, model, datamodule=None, ckpt_path=None) -> None:
+        self.resumed_from.append(ckpt_path)
+
+    def save_checkpoint(self, path) -> None:
+        Path(path).write_bytes(b"weights")
+
+
+def test_fit_resumable_resumes_only_its_own_checkpoints(tmp_path: Path) -> None:
+    cli = argparse.Namespace(trainer=_FakeTrainer(), model=None, datamodule=None)
+    args, work = ["--seed_everything", "0"], tmp_path / "run"
+    work.mkdir()
+    paper_tables.fit_resumable(cli, args, work, "run")  # fresh: stamped, fitted from scratch, final written
+    assert json.loads((work / "args.json").read_text()) == args
+    assert paper_tables.final_checkpoint(work, args).read_bytes() == b"weights"
+    assert not list(work.glob("*.tmp"))
+    (work / "last.ckpt").write_bytes(b"mid-run")
+    paper_tables.fit_resumable(cli, args, work, "run")  # same arguments: resumed
+    assert cli.trainer.resumed_from == [None, str(work / "last.ckpt")]
+    assert paper_tables.final_checkpoint(work, ["--seed_everything", "1"]) != paper_tables.final_checkpoint(work, args)
+    with pytest.raises(SystemExit, match="other arguments"):
+        paper_tables.fit_resumable(cli, ["--seed_everything", "1"], work, "run")
+    (work / "args.json").unlink()
+    with pytest.raises(SystemExit, match="no args.json"):  # cannot be checked: refused, not resumed
+        paper_tables.fit_resumable(cli, args, work, "run")
+    assert len(cli.trainer.resumed_from) == 2
