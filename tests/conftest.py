@@ -12,7 +12,7 @@ import torch
 from scgan_zoo.batch import Batch
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.render.distance_field import KINK_CORNERS
-from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, SEGMENT_COLUMNS, STATE_DIM
+from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, SEGMENT_COLUMNS, STATE_DIM, TimeLayout
 
 TINY_RASTER = RasterGeometry(height=32, width=32, resolution=2.0, origin=(6, 16))
 TINY_FIELD = RasterGeometry(height=30, width=20, resolution=5.0, origin=(10, 10))
@@ -54,26 +54,32 @@ def random_batch_dict(
     field: RasterGeometry = TINY_FIELD,
     max_neighbors: int = 3,
     seed: int = 0,
+    layout: TimeLayout | None = None,
 ) -> dict[str, Any]:
-    """The collated schema's keys, shapes and dtypes (random content, for model tests), as a dict."""
+    """The collated schema's keys, shapes and dtypes (random content, for model tests), as a dict; ``layout``
+    (default the paper's) sets the history rows and future points (and is then named in ``meta``)."""
     g = torch.Generator().manual_seed(seed)
     B = batch_size
-    t = torch.linspace(-0.4, 4.0, HISTORY_STEPS + FUTURE_STEPS)
+    S, T = (layout.history_steps, layout.future_steps) if layout else (HISTORY_STEPS, FUTURE_STEPS)
+    if layout:
+        hist_t, fut_t = torch.tensor(layout.history_times()), torch.tensor(layout.future_times())
+    else:
+        hist_t, fut_t = torch.linspace(-0.4, 4.0, S + T)[:S], torch.arange(1, T + 1) * 0.5
     speed = 2.0 + 8.0 * torch.rand(B, 1, generator=g)
-    x = speed * t
-    history = torch.zeros(B, HISTORY_STEPS, STATE_DIM)
-    history[..., 0] = x[:, :HISTORY_STEPS] - x[:, HISTORY_STEPS - 1 : HISTORY_STEPS]
+    x = speed * hist_t
+    history = torch.zeros(B, S, STATE_DIM)
+    history[..., 0] = x - x[:, -1:]
     history[..., 2] = speed
-    future = torch.stack([speed * torch.arange(1, FUTURE_STEPS + 1) * 0.5, torch.zeros(B, FUTURE_STEPS)], -1)
-    future = future + 0.3 * torch.randn(B, FUTURE_STEPS, 2, generator=g)
-    neighbors = torch.randn(B, max_neighbors, HISTORY_STEPS, STATE_DIM, generator=g) * 5
-    neighbors_valid = torch.rand(B, max_neighbors, 1, generator=g).expand(-1, -1, HISTORY_STEPS) > 0.3
+    future = torch.stack([speed * fut_t, torch.zeros(B, T)], -1)
+    future = future + 0.3 * torch.randn(B, T, 2, generator=g)
+    neighbors = torch.randn(B, max_neighbors, S, STATE_DIM, generator=g) * 5
+    neighbors_valid = torch.rand(B, max_neighbors, 1, generator=g).expand(-1, -1, S) > 0.3
     return {
         "raster": torch.rand(B, 3, raster.height, raster.width, generator=g),
         "history": history,
-        "history_valid": torch.ones(B, HISTORY_STEPS, dtype=torch.bool),
+        "history_valid": torch.ones(B, S, dtype=torch.bool),
         "future": future,
-        "future_valid": torch.ones(B, FUTURE_STEPS, dtype=torch.bool),
+        "future_valid": torch.ones(B, T, dtype=torch.bool),
         "neighbors": neighbors * neighbors_valid[..., None],
         "neighbors_valid": neighbors_valid.clone(),
         "drivable_dist": torch.rand(B, field.height, field.width, generator=g) * 4 - 1,
@@ -84,7 +90,7 @@ def random_batch_dict(
         "drivable": [b""] * B,
         "meta": [
             {"scene_id": f"s{i}", "actor_id": str(i), "raster_geometry": raster.to_dict(),
-             "drivable_dist_geometry": field.to_dict()}
+             "drivable_dist_geometry": field.to_dict(), **({"time_layout": layout.to_dict()} if layout else {})}
             for i in range(B)
         ],
     }

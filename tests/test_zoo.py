@@ -61,10 +61,10 @@ def test_corrupt_or_missing_file_is_refused(exported, monkeypatch):
 def test_shipped_checkpoints_load_and_match_their_card(name):
     cfg = zoo.PRETRAINED[name]
     task = zoo.load_pretrained(name)
-    geom = task.model.geometry
-    batch = random_batch(2, raster=geom)
+    layout = task.model.time_layout  # raster models also carry their raster geometry; the social ones none
+    batch = random_batch(2, raster=getattr(task.model, "geometry", TINY_RASTER), layout=layout)
     with torch.no_grad():
-        assert task(batch, num_samples=20).shape == (2, 20, 8, 2)
+        assert task(batch, num_samples=20).shape == (2, 20, layout.future_steps, 2)
     assert cfg.generator_steps > 0 and cfg.metrics
 
 
