@@ -229,11 +229,15 @@ def write_tables(out: Path, runs: dict[tuple[str, str], dict[str, Any]], scenes:
         gaps.append(f"{gap_percent(r['metrics']['ade'], a):+.0f}% / {gap_percent(r['metrics']['fde'], f):+.0f}%"
                     if r else "n/a")
     lines.append("| gap of ours to published | " + " | ".join(gaps) + " | |")
-    budget = sorted({r["training_batches"] for r in runs.values() if r.get("training_batches")})
+    budgets = []
+    for m in models:
+        steps = sorted({r["training_batches"] for (_, mm), r in runs.items() if mm == m and r.get("training_batches")})
+        if steps:
+            budgets.append(f"{DISPLAY.get(m, m)} {', '.join(map(str, steps))}")
     text = ("### ETH/UCY (leave-one-out), ADE / FDE (m), best of 20, Social-GAN's convention\n\n"
             "Per window, the sample with the lowest error summed over its pedestrians, then averaged over "
-            "pedestrians (`WindowMinDisplacementError`); 8 observed and 12 predicted steps at 0.4 s. Trained "
-            f"models: {', '.join(map(str, budget)) or '-'} training batches of 64 windows' pedestrians, the "
+            "pedestrians (`WindowMinDisplacementError`); 8 observed and 12 predicted steps at 0.4 s. Training "
+            f"batches of 64 pedestrians: {'; '.join(budgets) or '-'}; the "
             f"checkpoint with the lowest validation `{SELECT_METRIC}` (per-pedestrian best of 20). Gap: "
             "100 (ours - published) / published. Per-run records: `runs/<scene>.<model>.json`.\n\n"
             + "\n".join(lines) + "\n")

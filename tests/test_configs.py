@@ -143,6 +143,7 @@ def test_config_carries_the_paper_training_settings(name: str) -> None:
     if name == "social_gan_20vp20":  # Social-GAN's own training (see the config's header for the sources)
         assert (task["n_critic"], task["gradient_penalty_weight"], task["adversarial_loss"]) == (1, 0.0, "bce")
         assert (task["generator_clip_norm"], task["variety_loss_weight"], task["variety_samples"]) == (2.0, 1.0, 20)
+        assert task["variety_loss_form"] == "sgan"  # sgan's l2 term: summed over the batch, not averaged
         assert [task[o]["init_args"]["lr"] for o in ("generator_optimizer", "critic_optimizer")] == [1e-4, 1e-3]
         return
     assert (task["n_critic"], task["gradient_penalty_weight"]) == (3, 10.0)

@@ -7,10 +7,14 @@
 #   standard GAN loss on logits with sgan's label noise (losses.gan_d_loss / gan_g_loss), no penalty
 #   Adam, generator lr 1e-4, discriminator lr 1e-3, default betas (sgan train.py: optim.Adam(..., lr))
 #   d_steps 1, g_steps 1 (n_critic 1); batch 64; clipping_threshold_g 2.0; l2_loss_weight 1, best_k 20
+#   the l2 term as sgan computes it (variety_loss_form: sgan): squared error of the step displacements,
+#   the best of the 20 samples, summed over the batch (sgan sums its per-window minima over the batch's 64
+#   windows, so against the batch-averaged adversarial loss it weighs ~64 times its nominal weight)
 #   num_iterations 9012 (about 200 epochs of ETH's training windows)
 # Deviations: the critic is sgan's d_type 'local' (the released ones are 'global', pooling over the other
 # pedestrians' futures, which the zoo's batches do not carry); the variety loss is best of 20 per
-# pedestrian (sgan takes, per window, the sample with the lowest error summed over its pedestrians).
+# pedestrian (sgan takes, per window, the sample with the lowest error summed over its pedestrians), and
+# a batch is 64 pedestrians (sgan's is 64 windows of ~8 pedestrians each).
 seed_everything: 0
 trainer:
   accelerator: auto
@@ -68,6 +72,7 @@ model:
     adversarial_loss: bce
     generator_clip_norm: 2.0
     variety_loss_weight: 1.0
+    variety_loss_form: sgan
     variety_samples: 20
     eval_samples: 20
     predict_samples: 20

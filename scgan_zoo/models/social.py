@@ -80,6 +80,10 @@ original optimizer          Adam 1e-3 sgan ``run_traj.sh`` (g/d learning rate 1e
 variety loss weight / k     1 / 20    sgan ``run_traj.sh`` (``--l2_loss_weight 1``; ``--best_k 10`` there, 20
                                       in the paper's SGAN-20VP-20): task ``variety_loss_weight`` /
                                       ``variety_samples``
+variety loss form           sgan's    sgan ``train.py`` (squared error of the step displacements, best of k,
+                                      summed over the batch): task ``variety_loss_form: sgan`` in the
+                                      SGAN-20VP-20 config; the zoo's default ``ade`` (mean best-of-k ADE)
+                                      weighs ~64x less against the adversarial loss
 generator grad clip         1.5       sgan ``run_traj.sh`` (``--clipping_threshold_g 1.5``); not applied: the
                                       zoo's GAN task has no clipping option
 ==========================  ========  =====================================================================

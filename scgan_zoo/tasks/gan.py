@@ -97,6 +97,9 @@ class TrajectoryGAN(ForecastTask):
             disables it, 10 is SC-GAN-l2.
         variety_samples: K of the variety loss (SC-GAN-l2: 3). The adversarial term then scores sample 0
             of those K (an unbiased draw from the generator; the best sample would not be one).
+        variety_loss_form: ``"ade"`` (default: the mean over actors of the best sample's ADE,
+            `losses.variety_loss`) or ``"sgan"`` (Social-GAN's: the best sample's squared step-displacement
+            error, summed over the batch's actors, `losses.sgan_variety_loss`).
         eval_samples: samples per actor in validation/test (the metrics need >= 20).
         predict_samples: samples per actor returned by `predict_step`.
         adversarial_loss: ``"wasserstein"`` (WGAN-GP, the zoo's default for every GAN) or ``"bce"`` (the
@@ -121,6 +124,7 @@ class TrajectoryGAN(ForecastTask):
         gradient_penalty_weight: float = 10.0,
         variety_loss_weight: float = 0.0,
         variety_samples: int = 3,
+        variety_loss_form: Literal["ade", "sgan"] = "ade",
         eval_samples: int = 20,
         predict_samples: int = 20,
         adversarial_loss: Literal["wasserstein", "bce"] = "wasserstein",
@@ -131,6 +135,9 @@ class TrajectoryGAN(ForecastTask):
         super().__init__()
         if adversarial_loss not in ("wasserstein", "bce"):
             raise ValueError(f"TrajectoryGAN: adversarial_loss must be 'wasserstein' or 'bce', got {adversarial_loss!r}")
+        if variety_loss_form not in losses.VARIETY_LOSSES:
+            raise ValueError(f"TrajectoryGAN: variety_loss_form must be one of {sorted(losses.VARIETY_LOSSES)}, "
+                             f"got {variety_loss_form!r}")
         if generator_clip_norm is not None and not generator_clip_norm > 0:
             raise ValueError(f"TrajectoryGAN: generator_clip_norm must be > 0 or None, got {generator_clip_norm}")
         if model is None:
@@ -178,7 +185,7 @@ class TrajectoryGAN(ForecastTask):
         self.critic_loss_fn = losses.bce_critic_loss if bce else losses.critic_loss
         self.gradient_penalty_fn = losses.gradient_penalty
         self.generator_loss_fn = losses.bce_generator_loss if bce else losses.generator_loss
-        self.variety_loss_fn = losses.variety_loss
+        self.variety_loss_fn = losses.VARIETY_LOSSES[self.hparams.get("variety_loss_form", "ade")]
 
     def configure_callbacks(self) -> list[Any]:
         """Swap Lightning's default progress bar for one that knows a generator step is ``n_critic`` batches."""

@@ -115,6 +115,49 @@ def displacement_error(pred: Tensor, target: Tensor, valid: Tensor) -> Tensor:
     return (dist * weight).sum(-1) / weight.sum(-1).clamp_min(1.0)
 
 
+def step_displacement_error(pred: Tensor, target: Tensor, valid: Tensor) -> Tensor:
+    """Mean over the valid steps of the squared error of the step displacements (m^2).
+
+    The step displacements are ``p_t - p_{t-1}`` with ``p_0`` the actor at t_c, the origin of the actor
+    frame (Social-GAN's "rel" trajectories); a step is valid when both of its points are (``p_0`` always).
+
+    Args:
+        pred: ``[..., T, 2]``.
+        target: ``[..., T, 2]``, broadcastable to ``pred``; unobserved points may hold anything (even NaN).
+        valid: bool ``[..., T]``, broadcastable.
+
+    Returns ``[...]``: ``sum_t |d_pred_t - d_target_t|^2 / (valid steps)``; 0 without a valid step.
+    """
+    target = torch.where(valid[..., None], target, torch.zeros_like(target))
+
+    def steps(x: Tensor) -> Tensor:
+        return torch.diff(x, dim=-2, prepend=torch.zeros_like(x[..., :1, :]))
+
+    step_valid = valid & torch.cat((torch.ones_like(valid[..., :1]), valid[..., :-1]), dim=-1)
+    sq = ((steps(pred) - steps(target)) ** 2).sum(-1)
+    weight = step_valid.to(pred.dtype)
+    return (sq * weight).sum(-1) / weight.sum(-1).clamp_min(1.0)
+
+
+def sgan_variety_loss(samples: Tensor, target: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
+    """Social-GAN's best-of-K loss (sgan ``train.py``, ``l2_loss(..., mode='raw')``): per actor, the lowest
+    `step_displacement_error` over the K samples, **summed** over the actors of the batch.
+
+    sgan takes the minimum per window (summed over its pedestrians) and sums those minima over the 64
+    windows of its batch; here each actor is its own window (the zoo's batches are actors), so the loss is a
+    sum over actors as well, and its weight against the batch-averaged adversarial loss is sgan's.
+
+    Args / returns: as `variety_loss` (``(loss, best [B])``; actors without a valid point count 0).
+    """
+    if samples.dim() != 4 or samples.shape[0] != target.shape[0] or samples.shape[2:] != target.shape[1:]:
+        raise ValueError(
+            f"sgan_variety_loss: samples must be [B, K, T, 2] matching target {tuple(target.shape)}, got {tuple(samples.shape)}"
+        )
+    errors = step_displacement_error(samples, target[:, None], valid[:, None])  # [B, K]
+    best_error, best = errors.min(dim=1)
+    return (best_error * valid.any(dim=-1).to(best_error.dtype)).sum(), best
+
+
 def variety_loss(samples: Tensor, target: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
     """Best-of-K (variety) loss: per actor, the lowest mean displacement error over the K samples.
 
@@ -135,3 +178,9 @@ def variety_loss(samples: Tensor, target: Tensor, valid: Tensor) -> tuple[Tensor
     errors = displacement_error(samples, target[:, None], valid[:, None])  # [B, K]
     best_error, best = errors.min(dim=1)
     return weighted_mean(best_error, valid.any(dim=-1)), best
+
+
+VARIETY_LOSSES: dict[str, Callable[[Tensor, Tensor, Tensor], tuple[Tensor, Tensor]]] = {
+    "ade": variety_loss, "sgan": sgan_variety_loss,
+}
+"""The variety losses by the name a task's ``variety_loss_form`` gives."""

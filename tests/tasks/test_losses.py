@@ -14,6 +14,8 @@ from scgan_zoo.tasks.losses import (
     displacement_error,
     generator_loss,
     gradient_penalty,
+    sgan_variety_loss,
+    step_displacement_error,
     variety_loss,
     weighted_mean,
 )
@@ -125,6 +127,49 @@ def test_variety_loss_masks_unobserved_points_and_actors() -> None:
 def test_variety_loss_rejects_bad_shapes() -> None:
     with pytest.raises(ValueError, match="samples must be"):
         variety_loss(torch.zeros(2, 8, 2), torch.zeros(2, 8, 2), torch.ones(2, 8, dtype=torch.bool))
+
+
+def test_step_displacement_error_hand_computed() -> None:
+    # steps from the origin: target (1,0),(1,0),(1,0); pred (1,0),(2,0),(0,0) -> step errors 0, 1, -1 in x
+    target = torch.tensor([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
+    pred = torch.tensor([[1.0, 0.0], [3.0, 0.0], [3.0, 0.0]])
+    valid = torch.ones(3, dtype=torch.bool)
+    assert step_displacement_error(pred, target, valid).item() == pytest.approx((0 + 1 + 1) / 3)
+    # point 1 unobserved: steps 1 (0->1) and 2 (1->2) are undefined; only step 0 counts
+    target[1] = float("nan")
+    assert step_displacement_error(pred, target, torch.tensor([True, False, True])).item() == pytest.approx(0.0)
+    assert step_displacement_error(pred, target, torch.zeros(3, dtype=torch.bool)).item() == 0.0
+
+
+def test_sgan_variety_loss_sums_each_actors_best_squared_step_error() -> None:
+    T = 2
+    target = torch.zeros(3, T, 2)
+    samples = torch.zeros(3, 2, T, 2)
+    samples[:, 0, 0, 0] = torch.tensor([1.0, 3.0, 5.0])  # first step off in x: step errors (a, -a)
+    samples[:, 1, 0, 0] = torch.tensor([2.0, 0.5, 5.0])
+    samples.requires_grad_(True)
+    valid = torch.ones(3, T, dtype=torch.bool)
+    valid[2] = False  # actor 2 has no observed point: counts 0
+    loss, best = sgan_variety_loss(samples, target, valid)
+    # per sample: (a^2 + a^2) / 2 = a^2 -> actor 0: min(1, 4) = 1; actor 1: min(9, 0.25) = 0.25
+    assert best[:2].tolist() == [0, 1]
+    assert loss.item() == pytest.approx(1.0 + 0.25)  # a sum over actors, not a mean
+    (grad,) = torch.autograd.grad(loss, samples)
+    touched = grad.abs().flatten(2).sum(-1) > 0
+    assert touched.tolist() == [[True, False], [False, True], [False, False]]
+    # the ADE form of the same samples is another loss: the mean of the best ADEs (1 / 2 and 0.5 / 2)
+    assert variety_loss(samples, target, valid)[0].item() == pytest.approx((0.5 + 0.25) / 2)
+
+
+def test_the_task_uses_the_named_variety_loss() -> None:
+    from scgan_zoo.tasks import TrajectoryGAN
+
+    tiny = dict(embedding_dim=4, encoder_hidden_dim=4, decoder_hidden_dim=6, mlp_dim=4, bottleneck_dim=2,
+                pool_mlp_dim=4, noise_dim=2, critic_hidden_dim=4, critic_mlp_dim=4)
+    assert TrajectoryGAN(model="social_gan", model_kwargs=tiny).variety_loss_fn is variety_loss
+    assert TrajectoryGAN(model="social_gan", model_kwargs=tiny, variety_loss_form="sgan").variety_loss_fn is sgan_variety_loss
+    with pytest.raises(ValueError, match="variety_loss_form"):
+        TrajectoryGAN(model="social_gan", model_kwargs=tiny, variety_loss_form="l1")
 
 
 def test_gradient_penalty_returns_the_mean_norm_on_request() -> None:
