@@ -264,17 +264,30 @@ class InsufficientDiskError(OSError):
     """The dataset being written would not fit on the free disk space of its folder."""
 
 
-def check_space(out: Path, measured: ShardJob, result: dict[str, Any], todo: Sequence[ShardJob], workers: int,
-                say: Callable[[str], None], margin: float = 0.9) -> None:
-    """Extrapolate the size and time of ``todo`` from one written shard (per scene); report them and raise
-    `InsufficientDiskError` if the rest needs more than ``margin`` of the free space at ``out``."""
-    per_scene = (Path(out) / measured.split / f"{measured.name}.tar").stat().st_size / max(1, len(measured.scene_refs))
+def check_space(out: Path, measured: Sequence[tuple[ShardJob, dict[str, Any]]], todo: Sequence[ShardJob],
+                config: WriteConfig, workers: int, say: Callable[[str], None], margin: float = 0.9) -> None:
+    """Extrapolate the size and time of ``todo`` from written shards (per scene); report them and raise
+    `InsufficientDiskError` if the rest needs more than ``margin`` of the free space at ``out``.
+
+    ``measured`` holds one written shard of each kind in ``todo``: lean training shards
+    (`split_has_metric_data` False) are several times smaller than the full validation/test ones, so each
+    kind is extrapolated from its own shard."""
+    rates: dict[bool, tuple[float, float]] = {}  # full? -> (bytes, seconds) per scene
+    for job, result in measured:
+        scenes = max(1, len(job.scene_refs))
+        size = (Path(out) / job.split / f"{job.name}.tar").stat().st_size
+        rates[split_has_metric_data(job.split, config)] = (size / scenes, result["seconds"] / scenes)
+    need = seconds = 0.0
+    for j in todo:
+        per_scene_bytes, per_scene_s = rates[split_has_metric_data(j.split, config)]
+        need += per_scene_bytes * len(j.scene_refs)
+        seconds += per_scene_s * len(j.scene_refs)
+    seconds /= max(1, min(workers, len(todo)))
     scenes = sum(len(j.scene_refs) for j in todo)
-    need = per_scene * scenes
-    seconds = result["seconds"] / max(1, len(measured.scene_refs)) * scenes / max(1, min(workers, len(todo)))
     free = shutil.disk_usage(out).free
+    on = "the first shard" if len(measured) == 1 else "the first shard of each kind (lean training, full val/test)"
     say(f"the remaining {len(todo)} shards ({scenes} scenes) need about {human_bytes(need)} and "
-        f"{seconds / 60:.1f} min with {max(1, workers)} worker(s), measured on the first shard; {human_bytes(free)} free")
+        f"{seconds / 60:.1f} min with {max(1, workers)} worker(s), measured on {on}; {human_bytes(free)} free")
     if need > margin * free:
         raise InsufficientDiskError(
             f"{out}: the dataset needs about {human_bytes(need)} more but only {human_bytes(free)} are free there. "
@@ -351,10 +364,18 @@ def write_dataset(
     t0 = time.perf_counter()
     total, offset = len(todo), 0
     if len(todo) > 1:
-        first, todo, offset = todo[0], todo[1:], 1
-        r = _run_job(first, str(out), load_scene, config)
-        say(f"[1/{total}] {r['split']}/{r['name']}: {r['samples']} samples")
-        check_space(out, first, r, todo, workers, say)
+        # the first shard of each kind (lean training / full val and test) is written and measured
+        kinds = {split_has_metric_data(j.split, config): j for j in reversed(todo)}
+        first = sorted(kinds.values(), key=todo.index)
+        todo = [j for j in todo if j not in first]
+        measured = []
+        for job in first:
+            r = _run_job(job, str(out), load_scene, config)
+            offset += 1
+            say(f"[{offset}/{total}] {r['split']}/{r['name']}: {r['samples']} samples")
+            measured.append((job, r))
+        if todo:
+            check_space(out, measured, todo, config, workers, say)
     if executor not in ("processes", "ray"):
         raise ValueError(f"executor must be 'processes' or 'ray', got {executor!r}")
     if executor == "ray" and todo:

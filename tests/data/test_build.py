@@ -173,7 +173,9 @@ def test_exception_mid_shard_leaves_no_half_tar_and_resume_finishes(
 
 def test_sigkill_mid_shard_resume_removes_temp_and_finishes(synth_reference: Path, tmp_path: Path) -> None:
     """A real SIGKILL (no ``finally``) leaves a temp tar; the rerun removes it and writes what is missing."""
-    first = read_manifest(synth_reference)["splits"]["train"]["shards"][0]["samples"]
+    splits = read_manifest(synth_reference)["splits"]
+    # write order: train/shard-000000 and val/shard-000000 (measured for the size estimate), then the rest
+    first = splits["train"]["shards"][0]["samples"] + splits["val"]["shards"][0]["samples"]
     script = textwrap.dedent(f"""
         import os, signal
         from pathlib import Path
@@ -379,9 +381,28 @@ def test_size_and_time_are_estimated_and_a_dataset_too_big_for_the_disk_is_refus
     monkeypatch.setattr(shards.shutil, "disk_usage", lambda p: Usage(10**6, 0, 10**4))  # 10 kB free
     with pytest.raises(shards.InsufficientDiskError, match=r"needs about .* more but only 10 kB are free"):
         write_synthetic_dataset(tmp_path / "d", cfg, progress=said.append)
-    assert any("the remaining 5 shards (5 scenes) need about" in m for m in said)
-    assert len(list((tmp_path / "d").glob("*/shard-*.tar"))) == 1  # only the measured shard, kept for a resume
+    assert any("the remaining 4 shards (4 scenes) need about" in m for m in said)
+    # only the measured shards (a lean training one, a full val/test one), kept for a resume
+    written = sorted(p.parent.name for p in (tmp_path / "d").glob("*/shard-*.tar"))
+    assert len(written) == 2 and "train" in written
     monkeypatch.undo()
     said.clear()
     m = write_synthetic_dataset(tmp_path / "d", cfg, progress=said.append)
-    assert m["complete"] and "1 already done, writing 5" in said[0]
+    assert m["complete"] and "2 already done, writing 4" in said[0]
+
+
+def test_the_estimate_extrapolates_lean_and_full_shards_each_from_its_own(tmp_path) -> None:
+    from scgan_zoo.data.shards import ShardJob, WriteConfig, check_space
+
+    for split, name, size in (("train", "shard-000000", 100), ("val", "shard-000000", 1000)):
+        (tmp_path / split).mkdir()
+        (tmp_path / split / f"{name}.tar").write_bytes(b"x" * size)  # one scene each: 100 B lean, 1000 B full
+    measured = [(ShardJob("train", 0, ["a"]), {"seconds": 1.0}), (ShardJob("val", 0, ["b"]), {"seconds": 4.0})]
+    todo = [ShardJob("train", 1, ["c", "d"]), ShardJob("test", 0, ["e"]), ShardJob("val", 1, ["f"])]
+    said: list[str] = []
+    check_space(tmp_path, measured, todo, WriteConfig(), workers=1, say=said.append)
+    # 2 lean scenes x 100 B + 2 full scenes x 1000 B; 2 x 1 s + 2 x 4 s
+    assert "need about 2.2 kB and 0.2 min" in said[0] and "each kind" in said[0]
+    said.clear()
+    check_space(tmp_path, measured, todo, WriteConfig(train_metric_data=True), workers=1, say=said.append)
+    assert "need about 4 kB" in said[0]  # every split full: all four scenes at the full rate
