@@ -58,3 +58,23 @@ def test_benchmark_end_to_end_on_a_tiny_scene(tmp_path: Path, capsys: pytest.Cap
     summary = eth_ucy.main(argv)
     assert (out / "runs" / "eth.social_gan_20vp20.json").read_text() == before
     assert "fit" not in capsys.readouterr().err and summary["eth.constant_velocity"]["ade"] == pytest.approx(0, abs=1e-5)
+
+
+def test_export_copies_the_selected_checkpoint_and_measures_it_from_the_file(tmp_path: Path, monkeypatch) -> None:
+    import scgan_zoo.zoo as zoo
+
+    for split, start in (("train", 0), ("val", 1000), ("test", 2000)):
+        (tmp_path / "raw" / "eth" / split).mkdir(parents=True)
+        (tmp_path / "raw" / "eth" / split / f"{split}.txt").write_text(_walkers(start))
+    argv = ["--root", str(tmp_path / "raw"), "--data-dir", str(tmp_path / "data"), "--out", str(tmp_path / "res"),
+            "--work-dir", str(tmp_path / "work"), "--scenes", "eth", "--steps", "2", "--val-every", "2",
+            "--ckpt-every", "2", "--batch-size", "6", "--models", "social_gan_20vp20"]
+    eth_ucy.main(argv)
+    monkeypatch.setattr(zoo, "WEIGHTS_DIR", tmp_path / "weights")
+    (tmp_path / "weights").mkdir()
+    exported = eth_ucy.export("eth", tmp_path / "res" / "eth_ucy", tmp_path / "data" / "eth")
+    path = tmp_path / "weights" / "social_gan_20vp20.eth_ucy_eth.ckpt"
+    assert exported["file"] == path.name and exported["sha256"] == zoo.sha256_of(path)
+    record = json.loads((tmp_path / "res" / "eth_ucy" / "runs" / "eth.social_gan_20vp20.json").read_text())
+    for k in ("ade", "fde", "ade_per_actor", "fde_per_actor"):  # the same weights and evaluation seeds
+        assert exported["test_metrics_from_file"][k] == pytest.approx(record["metrics"][k], abs=1e-4), k
