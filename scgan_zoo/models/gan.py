@@ -295,6 +295,29 @@ register_pretrained(PretrainedCfg(
           "decoder layer; see the model card).",
 ))
 
+register_pretrained(PretrainedCfg(
+    name="scgan.synthetic_2000steps",
+    file="scgan.synthetic_2000steps.ckpt",
+    sha256="5cdfa5b21f1425f9901532f63804c6dfd15687fd7d43929caa31ea063b222096",
+    task="scgan_zoo.tasks.TrajectoryGAN",
+    trained_on="the built-in synthetic world of benchmarks/results/synthetic_2000steps (48 scenes, seed 0, "
+               "64 x 64 raster at 1 m/px; 3545 training samples), 2-core CPU, one thread",
+    config="configs/models/scgan.yaml + configs/data/synthetic.yaml with benchmarks/paper_tables.py --cpu-networks "
+           "--steps 2000 --batch-size 32 (its run record: benchmarks/results/synthetic_2000steps/runs/scgan.seed1.json)",
+    generator_steps=2000,
+    # test split (5 scenes, 434 samples), 20 samples per actor, measured with this file (paper_tables --export-best)
+    metrics={
+        "l2_mean3_avg": 1.741, "l2_mean3_final": 4.181, "ord_mean3_avg": 0.080, "ord_mean3_final": 0.303,
+        "orfp_mean3_avg": 5.92, "orfp_mean3_final": 17.74, "l2_min3_avg": 1.648, "l2_min3_final": 3.972,
+        "l2_min20_avg": 1.534, "l2_min20_final": 3.728, "spread20_final": 0.261, "min20_over_mean3": 0.882,
+    },
+    notes="SC-GAN (no variety loss) at the CPU size of the 2000-step Table I: the best of its 3 seeds on the "
+          "validation l2 mean@3 avg (seed 1, Adam 5e-4 / 5e-4 from the learning-rate search, betas 0.5 / 0.9). "
+          "Expects 64 x 64 rasters at 1 m/px; not a paper-size model. Trained with the zoo's defaults that are not "
+          "in the paper (input scales, full-map critic head, constant-velocity residual output, noise at every "
+          "decoder layer; see the model card).",
+))
+
 
 @register_model
 def scgan_1channel(**kwargs: Any) -> SCGAN:
