@@ -215,22 +215,31 @@ def embedded_social_tensor(
 ) -> Tensor:
     """``embedding(social_tensor(...).flatten(2))`` ``[B, A, E]``, computed from the occupied cells only.
 
-    Equal to the dense form (up to the order of the sums) but its cost follows the number of
-    (agent, neighbour-in-grid) pairs instead of ``B A^2 grid_size^2 H``: rows without a neighbour in their
-    grid get ``embedding``'s bias (the embedding of a zero tensor) without a matrix product.
+    Equal to the dense form (up to the order of the sums) but without the ``[B, A, grid_size^2 H]`` tensor:
+    the embedding is linear, ``b + sum_c W_c s_c`` over the cells ``c`` of the flattened tensor, so each
+    occupied (agent, cell) entry ``s_c`` (the summed hidden states of the neighbours in it) is multiplied by
+    its own ``E x H`` block ``W_c`` of the weight, one matrix product per occupied cell index. Rows without a
+    neighbour in their grid get ``embedding``'s bias (the embedding of a zero tensor).
     """
     B, A, H = hidden.shape
     G2 = grid_size * grid_size
+    E = embedding.out_features
     rel = pos[:, None, :, :] - pos[:, :, None, :]  # [B, i, j, 2] = p_j - p_i
     cell, inside = social_grid_cells(rel, neighborhood_size, grid_size)
     not_self = ~torch.eye(A, dtype=torch.bool, device=pos.device)
     b, i, j = (inside & present[:, :, None] & present[:, None, :] & not_self).nonzero(as_tuple=True)
-    rows, row_of_pair = torch.unique(b * A + i, return_inverse=True)  # occupied rows of [B * A]
-    pooled = hidden.new_zeros(rows.numel() * G2, H).index_add(0, row_of_pair * G2 + cell[b, i, j], hidden[b, j])
-    embedded = embedding(pooled.view(rows.numel(), G2 * H))  # [R, E]
-    E = embedding.out_features
+    keys, entry_of_pair = torch.unique((b * A + i) * G2 + cell[b, i, j], return_inverse=True)  # occupied (row, cell)
+    summed = hidden.new_zeros(keys.numel(), H).index_add(0, entry_of_pair, hidden[b, j])  # [U, H]
+    rows, cells = keys // G2, keys % G2
+    order = torch.argsort(cells, stable=True)  # entries grouped by cell index
+    cell_ids, counts = torch.unique_consecutive(cells[order], return_counts=True)
+    blocks = embedding.weight.view(E, G2, H)
+    parts = [summed[idx] @ blocks[:, c].T for c, idx in zip(cell_ids.tolist(), order.split(counts.tolist()), strict=True)]
     base = embedding.bias if embedding.bias is not None else hidden.new_zeros(E)
-    return base.expand(B * A, E).index_copy(0, rows, embedded).view(B, A, E)
+    out = base.expand(B * A, E)
+    if parts:
+        out = out.index_add(0, rows[order], torch.cat(parts))
+    return out.reshape(B, A, E)
 
 
 def bivariate_gaussian_nll(x: Tensor, mu: Tensor, sigma: Tensor, rho: Tensor) -> Tensor:
