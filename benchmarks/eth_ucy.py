@@ -14,7 +14,8 @@ lowest validation ``l2_min20_avg`` (per-pedestrian best of 20) is kept: the test
 before the end. ``constant_velocity`` and ``linear_fit`` are only evaluated.
 
 Evaluation (val and test, from the selected checkpoint): 20 samples per pedestrian with the zoo's fixed
-evaluation seeds, scored in the convention of the Social-GAN code (`WindowMinDisplacementError`: per
+evaluation seeds (Social-GAN's noise drawn once per window and sample, `window_noise`, as sgan's global noise
+makes each sample a joint one of the window's pedestrians), scored in the convention of the Social-GAN code (`WindowMinDisplacementError`: per
 window, the sample with the lowest error summed over the window's pedestrians; ADE/FDE averaged over
 pedestrians) and per pedestrian (`DisplacementError` min over 20, the zoo's tables' convention).
 
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import importlib.util
 import io
 import json
@@ -64,6 +66,8 @@ DISPLAY = {"social_gan_20vp20": "Social-GAN (SGAN-20VP-20 settings)", "social_ls
 PUBLISHED_SGAN_20VP_20: dict[str, tuple[float, float]] = {
     "eth": (0.77, 1.39), "hotel": (0.43, 0.88), "univ": (0.75, 1.50), "zara1": (0.34, 0.68), "zara2": (0.36, 0.73),
 }
+EVALUATION = ("20 samples per pedestrian, fixed seeds; Social-GAN's noise drawn once per window and sample "
+              "(sgan's global noise), so the window convention picks among joint samples")
 SELECT_METRIC = "l2_min20_avg"  # validation metric of the checkpoint selection (the task logs val/<it>)
 EVAL_SAMPLES = 20
 
@@ -111,6 +115,29 @@ def run_args(model: str, opts: argparse.Namespace, data_root: Path, work: Path) 
     return args
 
 
+def window_noise(windows: list[str], samples: int, dim: int) -> torch.Tensor:
+    """``[B, samples, dim]`` standard normal noise that depends only on each row's window: every pedestrian of a
+    window gets the same draw for sample ``k``, as sgan's generator (``noise_mix_type='global'``) draws one
+    noise vector per window and sample."""
+    rows = []
+    for w in windows:
+        seed = int.from_bytes(hashlib.blake2b(w.encode(), digest_size=8).digest(), "little") & ((1 << 63) - 1)
+        rows.append(torch.randn(samples, dim, generator=torch.Generator().manual_seed(seed)))
+    return torch.stack(rows)
+
+
+def sample_predictions(task: Any, batch: Any) -> torch.Tensor:
+    """``EVAL_SAMPLES`` futures per pedestrian ``[B, K, T, 2]``. A generator with noise (Social-GAN) gets one draw
+    per window and sample (`window_noise`), so the window convention picks among joint samples, as in the
+    Social-GAN code; the other models draw per pedestrian (the caller fixes the random state)."""
+    generator = getattr(task.model, "generator", None)
+    dim = getattr(generator, "noise_dim", 0)
+    if not dim:
+        return task.sample(batch, EVAL_SAMPLES)
+    noise = window_noise([str(m["window"]) for m in batch.meta], EVAL_SAMPLES, dim)
+    return generator(batch, noise=noise.to(batch.future.device))
+
+
 def evaluate(task: Any, dm: Any, split: str, limit_batches: int | None = None) -> dict[str, float]:
     """ADE/FDE best of 20 in both conventions on ``split`` (``"val"`` or ``"test"``), with the fixed seeds."""
     from scgan_zoo.metrics import DisplacementError, WindowMinDisplacementError
@@ -129,13 +156,32 @@ def evaluate(task: Any, dm: Any, split: str, limit_batches: int | None = None) -
                 break
             batch = dm.on_after_batch_transfer(batch.to(device), 0)
             with seeded_rng(device, step_seed(0, 0, i)):
-                preds = task.sample(batch, EVAL_SAMPLES)
+                preds = sample_predictions(task, batch)
             for m in metrics.values():
                 args, kwargs = m.batch_inputs(batch)
                 m.update(preds, *args, **kwargs)
             windows.update(str(m["window"]) for m in batch.meta)
             actors += preds.shape[0]
     return {**{k: float(m.compute()) for k, m in metrics.items()}, "windows": len(windows), "pedestrians": actors}
+
+
+def reevaluate(record: dict[str, Any], result_path: Path, args: list[str], opts: argparse.Namespace) -> dict[str, Any]:
+    """A finished run's val and test metrics again, from its selected checkpoint, with the current `evaluate`
+    (for records written by an older evaluation); the training fields are kept."""
+    cli = paper_tables.make_cli(args, opts.threads)
+    task = cli.model
+    if record.get("selected_checkpoint"):
+        chosen = Path(record["selected_checkpoint"])
+        if not chosen.is_file():
+            raise SystemExit(f"{result_path}: its selected checkpoint {chosen} is gone; cannot re-evaluate")
+        task = type(task).load_from_checkpoint(chosen, map_location="cpu")
+    t0 = time.perf_counter()
+    results = {split: evaluate(task, cli.datamodule, split) for split in ("val", "test")}
+    record = {**record, "val_metrics": results["val"], "metrics": results["test"], "evaluation": EVALUATION,
+              "eval_seconds": round(time.perf_counter() - t0, 2),
+              "reevaluated_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    atomic_write_text(result_path, json.dumps(record, indent=2) + "\n")
+    return record
 
 
 def selected_checkpoint(work: Path) -> Path | None:
@@ -151,9 +197,11 @@ def run_one(scene: str, model: str, opts: argparse.Namespace, data_root: Path, o
     args = run_args(model, opts, data_root, work)
     if result_path.is_file():
         old = json.loads(result_path.read_text())
-        if old.get("cli_args") == args:
+        if old.get("cli_args") != args:
+            raise SystemExit(f"{result_path}: exists from a run with other arguments; delete it or use another --out")
+        if not opts.reevaluate or old.get("evaluation") == EVALUATION:
             return old
-        raise SystemExit(f"{result_path}: exists from a run with other arguments; delete it or use another --out")
+        return reevaluate(old, result_path, args, opts)
     cli = paper_tables.make_cli(args, opts.threads)
     task, dm = cli.model, cli.datamodule
     final = paper_tables.final_checkpoint(work, args)
@@ -179,7 +227,7 @@ def run_one(scene: str, model: str, opts: argparse.Namespace, data_root: Path, o
         "batch_size": opts.batch_size, "data_root": str(data_root), "data_counts": data_counts(data_root),
         "fit_seconds": round(fit_s, 2), "eval_seconds": round(eval_s, 2),
         "training_log": result_path.with_suffix(".metrics.csv").name if log_rows else None,
-        "val_metrics": results["val"], "metrics": results["test"],
+        "val_metrics": results["val"], "metrics": results["test"], "evaluation": EVALUATION,
         "environment": {"torch": torch.__version__, "python": platform.python_version(),
                         "machine": platform.machine(), "threads": opts.threads, "accelerator": opts.accelerator},
         "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -307,6 +355,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--workers", type=int, default=1, help="processes of the one-time conversion")
     p.add_argument("--accelerator", default="cpu")
     p.add_argument("--report-only", action="store_true", help="run nothing: rewrite the tables from the records")
+    p.add_argument("--reevaluate", action="store_true",
+                   help="re-score finished runs whose records predate the current evaluation (from their checkpoints)")
     p.add_argument("--export", action="store_true", help="copy each scene's Social-GAN checkpoint into the zoo")
     opts = p.parse_args(argv)
     if opts.val_batches > 1:

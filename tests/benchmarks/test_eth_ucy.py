@@ -9,6 +9,7 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 
 REPO = Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location("eth_ucy_benchmark", REPO / "benchmarks" / "eth_ucy.py")
@@ -58,6 +59,17 @@ def test_benchmark_end_to_end_on_a_tiny_scene(tmp_path: Path, capsys: pytest.Cap
     summary = eth_ucy.main(argv)
     assert (out / "runs" / "eth.social_gan_20vp20.json").read_text() == before
     assert "fit" not in capsys.readouterr().err and summary["eth.constant_velocity"]["ade"] == pytest.approx(0, abs=1e-5)
+    # a record of an older evaluation is re-scored from its checkpoint by --reevaluate (training fields kept)
+    path = out / "runs" / "eth.social_gan_20vp20.json"
+    stale = {**json.loads(before), "metrics": {**gan["metrics"], "ade": 99.0}}
+    del stale["evaluation"]
+    path.write_text(json.dumps(stale))
+    eth_ucy.main(argv)
+    assert json.loads(path.read_text())["metrics"]["ade"] == 99.0  # without the flag: the record as it is
+    eth_ucy.main([*argv, "--reevaluate"])
+    again = json.loads(path.read_text())
+    assert again["evaluation"] == eth_ucy.EVALUATION and again["selected_step"] == gan["selected_step"]
+    assert again["metrics"]["ade"] == pytest.approx(gan["metrics"]["ade"], abs=1e-6)
 
 
 def test_export_copies_the_selected_checkpoint_and_measures_it_from_the_file(tmp_path: Path, monkeypatch) -> None:
@@ -78,3 +90,32 @@ def test_export_copies_the_selected_checkpoint_and_measures_it_from_the_file(tmp
     record = json.loads((tmp_path / "res" / "eth_ucy" / "runs" / "eth.social_gan_20vp20.json").read_text())
     for k in ("ade", "fde", "ade_per_actor", "fde_per_actor"):  # the same weights and evaluation seeds
         assert exported["test_metrics_from_file"][k] == pytest.approx(record["metrics"][k], abs=1e-4), k
+
+
+def test_window_noise_is_one_draw_per_window_and_sample() -> None:
+    noise = eth_ucy.window_noise(["s:10", "s:11", "s:10"], samples=5, dim=3)
+    assert noise.shape == (3, 5, 3)
+    assert torch.equal(noise[0], noise[2]) and not torch.allclose(noise[0], noise[1])  # same window, same draw
+    assert not torch.allclose(noise[0, 0], noise[0, 1])  # the samples differ
+    assert torch.equal(eth_ucy.window_noise(["s:11"], 5, 3)[0], noise[1])  # a function of the window alone
+
+
+def test_social_gan_predictions_share_the_noise_of_their_window() -> None:
+    from types import SimpleNamespace
+
+    seen = {}
+
+    class Generator(torch.nn.Module):
+        noise_dim = 2
+
+        def forward(self, batch, noise=None):
+            seen["noise"] = noise
+            return torch.zeros(noise.shape[0], noise.shape[1], 12, 2)
+
+    batch = SimpleNamespace(meta=[{"window": "a:1"}, {"window": "a:2"}, {"window": "a:1"}], future=torch.zeros(3, 12, 2))
+    task = SimpleNamespace(model=SimpleNamespace(generator=Generator()))
+    assert eth_ucy.sample_predictions(task, batch).shape == (3, eth_ucy.EVAL_SAMPLES, 12, 2)
+    assert torch.equal(seen["noise"][0], seen["noise"][2]) and not torch.equal(seen["noise"][0], seen["noise"][1])
+    # a model without noise (Social-LSTM, constant velocity) samples through the task as usual
+    plain = SimpleNamespace(model=SimpleNamespace(), sample=lambda b, k: torch.ones(3, k, 12, 2))
+    assert torch.equal(eth_ucy.sample_predictions(plain, batch), torch.ones(3, eth_ucy.EVAL_SAMPLES, 12, 2))
