@@ -284,7 +284,9 @@ def write_tables(out: Path, runs: dict[tuple[str, str], dict[str, Any]], scenes:
             budgets.append(f"{DISPLAY.get(m, m)} {', '.join(map(str, steps))}")
     text = ("### ETH/UCY (leave-one-out), ADE / FDE (m), best of 20, Social-GAN's convention\n\n"
             "Per window, the sample with the lowest error summed over its pedestrians, then averaged over "
-            "pedestrians (`WindowMinDisplacementError`); 8 observed and 12 predicted steps at 0.4 s. Training "
+            "pedestrians (`WindowMinDisplacementError`; Social-GAN's noise is drawn once per window and sample, as "
+            "sgan's global noise, so its samples are joint ones of the window); 8 observed and 12 predicted steps "
+            "at 0.4 s. Training "
             f"batches of 64 pedestrians: {'; '.join(budgets) or '-'}; the "
             f"checkpoint with the lowest validation `{SELECT_METRIC}` (per-pedestrian best of 20). Gap: "
             "100 (ours - published) / published. Per-run records: `runs/<scene>.<model>.json`.\n\n"
