@@ -17,6 +17,7 @@ import fnmatch
 import hashlib
 import importlib
 import os
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +25,8 @@ from typing import Any
 
 import torch
 from torch import nn
+
+from scgan_zoo.schema import TimeLayout
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 
@@ -143,6 +146,17 @@ def weights_path(cfg: PretrainedCfg) -> Path:
     raise FileNotFoundError(f"pretrained {cfg.name!r}: {cfg.file} not found in $SCGAN_ZOO_WEIGHTS or {WEIGHTS_DIR}")
 
 
+def _typed_init_args(model_cls: type, init_args: dict[str, Any]) -> dict[str, Any]:
+    """A saved config's ``init_args`` with the dataclass arguments rebuilt: the YAML-safe config stores a
+    `TimeLayout` as a plain mapping, which LightningCLI's parser (not used here) would turn back."""
+    hints = typing.get_type_hints(model_cls.__init__)
+    out = dict(init_args)
+    for name, value in init_args.items():
+        if isinstance(value, dict) and TimeLayout in typing.get_args(hints.get(name)) + (hints.get(name),):
+            out[name] = TimeLayout.from_dict(value)
+    return out
+
+
 def _load_weights(cfg: PretrainedCfg) -> nn.Module:
     """The network of a task checkpoint (its ``model`` hyperparameter) with the checkpoint's weights."""
     data = torch.load(weights_path(cfg), map_location="cpu", weights_only=False)
@@ -151,7 +165,8 @@ def _load_weights(cfg: PretrainedCfg) -> nn.Module:
         net = create_model(spec, **(data["hyper_parameters"].get("model_kwargs") or {}))
     else:
         module, cls = spec["class_path"].rsplit(".", 1)
-        net = getattr(importlib.import_module(module), cls)(**spec.get("init_args", {}))
+        model_cls = getattr(importlib.import_module(module), cls)
+        net = model_cls(**_typed_init_args(model_cls, spec.get("init_args", {})))
     prefix = "model."
     net.load_state_dict({k[len(prefix):]: v for k, v in data["state_dict"].items() if k.startswith(prefix)})
     return net.eval()

@@ -109,7 +109,7 @@ from scgan_zoo.batch import Batch
 from scgan_zoo.checks import check_positive
 from scgan_zoo.models.gan import GANModel
 from scgan_zoo.models.layers import mlp, plain_lstm_cell
-from scgan_zoo.models.registry import register_model
+from scgan_zoo.models.registry import PretrainedCfg, register_model, register_pretrained
 from scgan_zoo.schema import FUTURE_STEPS, FUTURE_STRIDE, PAPER_LAYOUT, TimeLayout
 
 TRACK_DT = 0.1  # s between 10 Hz track steps (history)
@@ -675,3 +675,39 @@ other pedestrians' futures), which the zoo's batches cannot feed: this one is ``
 def social_gan_20vp20(**kwargs: Any) -> SocialGAN:
     """Social-GAN as the released SGAN-20VP-20 models: pooling module, bottleneck 8, critic hidden 48."""
     return SocialGAN(**{**SGAN_20VP_20, **kwargs})
+
+
+# Its pretrained checkpoints: one per ETH/UCY leave-one-out scene (`benchmarks/eth_ucy.py --export`), each
+# trained on the other four scenes' train split, selected on their val split, with the test metrics of the
+# held-out scene measured from the file (ADE / FDE in m, best of 20: Social-GAN's window convention with one
+# noise draw per window and sample, and per pedestrian).
+_ETH_UCY_CHECKPOINTS: dict[str, tuple[str, int, dict[str, float]]] = {  # scene: (sha256, selected step, metrics)
+    "eth": ("3b52f19917be078cde12666b3008dc916a1784328a6731a9a2f9433833424dc0", 1750,
+              {"ade": 0.795, "fde": 1.399, "ade_per_actor": 0.718, "fde_per_actor": 1.248}),
+    "hotel": ("52d9201cf2b5358f6e1bcc44e7a58f0426832d4d5777ae00f6a54bbbcf39932a", 2000,
+              {"ade": 0.379, "fde": 0.687, "ade_per_actor": 0.277, "fde_per_actor": 0.472}),
+    "zara1": ("0820448e68752852e7fa523a6da771cc27920d01c82c8832418d55ffef959e21", 1750,
+              {"ade": 0.525, "fde": 1.044, "ade_per_actor": 0.361, "fde_per_actor": 0.639}),
+    "zara2": ("88afcc14af3395dfb4bce56b22d4604319bb918e983f34f61ddb97448afab49b", 1000,
+              {"ade": 0.430, "fde": 0.801, "ade_per_actor": 0.297, "fde_per_actor": 0.498}),
+    "univ": ("1576cec82b966eb29224190692d0baf017869a5777216c8638d6a240084747c6", 1750,
+              {"ade": 0.632, "fde": 1.226, "ade_per_actor": 0.349, "fde_per_actor": 0.613}),
+}
+for _scene, (_sha, _step, _metrics) in _ETH_UCY_CHECKPOINTS.items():
+    register_pretrained(PretrainedCfg(
+        name=f"social_gan_20vp20.eth_ucy_{_scene}",
+        file=f"social_gan_20vp20.eth_ucy_{_scene}.ckpt",
+        sha256=_sha,
+        task="scgan_zoo.tasks.TrajectoryGAN",
+        trained_on=f"ETH/UCY leave-one-out with {_scene.upper()} held out (`data ethucy`): the other four scenes' "
+                   "train split, batches of 64 pedestrians, 2-core CPU, one thread",
+        config="configs/models/social_gan_20vp20.yaml via benchmarks/eth_ucy.py --steps 2000 --val-every 250 "
+               f"--val-batches 20 (run record: benchmarks/results/eth_ucy/runs/{_scene}.social_gan_20vp20.json)",
+        generator_steps=_step,
+        metrics=_metrics,
+        notes="Social-GAN with the SGAN-20VP-20 settings (sgan's variety loss, BCE, Adam 1e-4 / 1e-3), the checkpoint "
+              "with the lowest validation per-pedestrian min@20 ADE of 8 taken every 250 of 2000 training batches "
+              "(the released models: 9012 iterations of 64 windows). Pedestrian layout: 8 observed and 12 predicted "
+              "steps 0.4 s apart, no map. Its critic is sgan's 'local' one (the released models use 'global') and "
+              "its variety loss is best of 20 per pedestrian (sgan's per window); see the model card.",
+    ))
