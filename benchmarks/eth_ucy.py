@@ -171,10 +171,12 @@ def reevaluate(record: dict[str, Any], result_path: Path, args: list[str], opts:
     cli = paper_tables.make_cli(args, opts.threads)
     task = cli.model
     if record.get("selected_checkpoint"):
-        chosen = Path(record["selected_checkpoint"])
-        if not chosen.is_file():
-            raise SystemExit(f"{result_path}: its selected checkpoint {chosen} is gone; cannot re-evaluate")
+        chosen = selected_checkpoint(Path(record["selected_checkpoint"]).parent)  # selected again: see there
+        if chosen is None:
+            raise SystemExit(f"{result_path}: its checkpoints are gone; cannot re-evaluate")
         task = type(task).load_from_checkpoint(chosen, map_location="cpu")
+        step = int(torch.load(chosen, map_location="cpu", weights_only=False).get("global_step", -1))
+        record = {**record, "selected_checkpoint": str(chosen), "selected_step": step}
     t0 = time.perf_counter()
     results = {split: evaluate(task, cli.datamodule, split) for split in ("val", "test")}
     record = {**record, "val_metrics": results["val"], "metrics": results["test"], "evaluation": EVALUATION,
@@ -184,10 +186,26 @@ def reevaluate(record: dict[str, Any], result_path: Path, args: list[str], opts:
     return record
 
 
+def checkpoint_score(path: Path) -> float:
+    """The validation ``SELECT_METRIC`` a best-checkpoint file was saved with (its ModelCheckpoint's
+    ``current_score``); inf when it holds none."""
+    data = torch.load(path, map_location="cpu", weights_only=False)
+    for key, state in data.get("callbacks", {}).items():
+        if key.startswith("ModelCheckpoint") and state.get("monitor") == f"val/{SELECT_METRIC}":
+            score = state.get("current_score")
+            if score is not None:
+                return float(score)
+    return float("inf")
+
+
 def selected_checkpoint(work: Path) -> Path | None:
-    """The best-on-validation checkpoint of a run (``best.ckpt``), None before any validation."""
-    best = work / "best.ckpt"
-    return best if best.is_file() else None
+    """The best-on-validation checkpoint of a run, None before any validation.
+
+    A resumed run's ModelCheckpoint writes ``best-v1.ckpt`` (...) beside the ``best.ckpt`` of the process before
+    it, so the candidates are compared by the score each was saved with.
+    """
+    candidates = sorted(work.glob("best*.ckpt"))
+    return min(candidates, key=checkpoint_score) if candidates else None
 
 
 def run_one(scene: str, model: str, opts: argparse.Namespace, data_root: Path, out: Path) -> dict[str, Any]:

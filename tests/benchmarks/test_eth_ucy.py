@@ -119,3 +119,20 @@ def test_social_gan_predictions_share_the_noise_of_their_window() -> None:
     # a model without noise (Social-LSTM, constant velocity) samples through the task as usual
     plain = SimpleNamespace(model=SimpleNamespace(), sample=lambda b, k: torch.ones(3, k, 12, 2))
     assert torch.equal(eth_ucy.sample_predictions(plain, batch), torch.ones(3, eth_ucy.EVAL_SAMPLES, 12, 2))
+
+
+def test_the_selection_compares_every_best_checkpoint_by_its_saved_score(tmp_path: Path) -> None:
+    # a resumed run's ModelCheckpoint writes best-v1.ckpt beside the earlier process's best.ckpt
+    def save(name: str, score: float | None, step: int) -> None:
+        state = {"monitor": "val/l2_min20_avg", "current_score": None if score is None else torch.tensor(score)}
+        torch.save({"global_step": step, "callbacks": {"ModelCheckpoint{'monitor': 'val/l2_min20_avg'}": state,
+                                                        "ModelCheckpoint{'monitor': None}": {"monitor": None}}},
+                   tmp_path / name)
+
+    assert eth_ucy.selected_checkpoint(tmp_path) is None
+    save("best.ckpt", 0.87, 250)
+    save("best-v1.ckpt", 0.40, 750)
+    save("best-v2.ckpt", None, 1000)
+    assert eth_ucy.selected_checkpoint(tmp_path).name == "best-v1.ckpt"
+    save("best-v1.ckpt", 0.90, 750)
+    assert eth_ucy.selected_checkpoint(tmp_path).name == "best.ckpt"
