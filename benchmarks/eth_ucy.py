@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import importlib.util
 import io
 import json
@@ -115,15 +114,14 @@ def run_args(model: str, opts: argparse.Namespace, data_root: Path, work: Path) 
     return args
 
 
-def window_noise(windows: list[str], samples: int, dim: int) -> torch.Tensor:
-    """``[B, samples, dim]`` standard normal noise that depends only on each row's window: every pedestrian of a
-    window gets the same draw for sample ``k``, as sgan's generator (``noise_mix_type='global'``) draws one
-    noise vector per window and sample."""
-    rows = []
-    for w in windows:
-        seed = int.from_bytes(hashlib.blake2b(w.encode(), digest_size=8).digest(), "little") & ((1 << 63) - 1)
-        rows.append(torch.randn(samples, dim, generator=torch.Generator().manual_seed(seed)))
-    return torch.stack(rows)
+def window_noise(metas: list[dict[str, Any]], samples: int, dim: int) -> torch.Tensor:
+    """``[B, samples, dim]`` standard normal noise that depends only on each row's ``meta["window"]``: every
+    pedestrian of a window gets the same draw for sample ``k``, as sgan's generator (``noise_mix_type='global'``)
+    draws one noise vector per window and sample. Seeded by the metrics' window ids (`window_ids`)."""
+    from scgan_zoo.metrics.displacement import window_ids
+
+    seeds = (int(i) & ((1 << 63) - 1) for i in window_ids(metas))
+    return torch.stack([torch.randn(samples, dim, generator=torch.Generator().manual_seed(s)) for s in seeds])
 
 
 def sample_predictions(task: Any, batch: Any) -> torch.Tensor:
@@ -134,7 +132,7 @@ def sample_predictions(task: Any, batch: Any) -> torch.Tensor:
     dim = getattr(generator, "noise_dim", 0)
     if not dim:
         return task.sample(batch, EVAL_SAMPLES)
-    noise = window_noise([str(m["window"]) for m in batch.meta], EVAL_SAMPLES, dim)
+    noise = window_noise(batch.meta, EVAL_SAMPLES, dim)
     return generator(batch, noise=noise.to(batch.future.device))
 
 
@@ -165,17 +163,23 @@ def evaluate(task: Any, dm: Any, split: str, limit_batches: int | None = None) -
     return {**{k: float(m.compute()) for k, m in metrics.items()}, "windows": len(windows), "pedestrians": actors}
 
 
+def load_selected(task: Any, work: Path, fallback: Path | None = None) -> tuple[Any, Path, int]:
+    """The run's `selected_checkpoint` in ``work`` (else ``fallback``) loaded as a task of ``task``'s class,
+    with its path and training step."""
+    chosen = selected_checkpoint(work) or fallback
+    if chosen is None or not chosen.is_file():
+        raise SystemExit(f"{work}: no checkpoint to evaluate (gone, or the run never validated)")
+    step = int(torch.load(chosen, map_location="cpu", weights_only=False).get("global_step", -1))
+    return type(task).load_from_checkpoint(chosen, map_location="cpu"), chosen, step
+
+
 def reevaluate(record: dict[str, Any], result_path: Path, args: list[str], opts: argparse.Namespace) -> dict[str, Any]:
     """A finished run's val and test metrics again, from its selected checkpoint, with the current `evaluate`
     (for records written by an older evaluation); the training fields are kept."""
     cli = paper_tables.make_cli(args, opts.threads)
     task = cli.model
-    if record.get("selected_checkpoint"):
-        chosen = selected_checkpoint(Path(record["selected_checkpoint"]).parent)  # selected again: see there
-        if chosen is None:
-            raise SystemExit(f"{result_path}: its checkpoints are gone; cannot re-evaluate")
-        task = type(task).load_from_checkpoint(chosen, map_location="cpu")
-        step = int(torch.load(chosen, map_location="cpu", weights_only=False).get("global_step", -1))
+    if record.get("selected_checkpoint"):  # selected again (`selected_checkpoint`: resumed runs)
+        task, chosen, step = load_selected(task, Path(record["selected_checkpoint"]).parent)
         record = {**record, "selected_checkpoint": str(chosen), "selected_step": step}
     t0 = time.perf_counter()
     results = {split: evaluate(task, cli.datamodule, split) for split in ("val", "test")}
@@ -228,10 +232,7 @@ def run_one(scene: str, model: str, opts: argparse.Namespace, data_root: Path, o
         fit_s = paper_tables.fit_resumable(cli, args, work, f"{scene}.{model}")
     chosen, selected_step = None, None
     if model not in UNTRAINED:
-        chosen = selected_checkpoint(work) or final
-        ckpt = torch.load(chosen, map_location="cpu", weights_only=False)
-        selected_step = int(ckpt.get("global_step", -1))
-        task = type(task).load_from_checkpoint(chosen, map_location="cpu")
+        task, chosen, selected_step = load_selected(task, work, final)
     t0 = time.perf_counter()
     results = {split: evaluate(task, dm, split) for split in ("val", "test")}
     eval_s = time.perf_counter() - t0

@@ -93,11 +93,11 @@ def test_export_copies_the_selected_checkpoint_and_measures_it_from_the_file(tmp
 
 
 def test_window_noise_is_one_draw_per_window_and_sample() -> None:
-    noise = eth_ucy.window_noise(["s:10", "s:11", "s:10"], samples=5, dim=3)
+    noise = eth_ucy.window_noise([{"window": w} for w in ("s:10", "s:11", "s:10")], samples=5, dim=3)
     assert noise.shape == (3, 5, 3)
     assert torch.equal(noise[0], noise[2]) and not torch.allclose(noise[0], noise[1])  # same window, same draw
     assert not torch.allclose(noise[0, 0], noise[0, 1])  # the samples differ
-    assert torch.equal(eth_ucy.window_noise(["s:11"], 5, 3)[0], noise[1])  # a function of the window alone
+    assert torch.equal(eth_ucy.window_noise([{"window": "s:11"}], 5, 3)[0], noise[1])  # a function of the window alone
 
 
 def test_social_gan_predictions_share_the_noise_of_their_window() -> None:
