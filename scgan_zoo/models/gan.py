@@ -271,6 +271,8 @@ def scgan(**kwargs: Any) -> SCGAN:
     return SCGAN(**kwargs)
 
 
+_NOT_IN_PAPER = ("Trained with the zoo's defaults that are not in the paper (input scales, full-map critic head, "
+                 "constant-velocity residual output, noise at every decoder layer; see the model card).")
 # Its pretrained checkpoints, with the metrics measured with each file (see the model card,
 # scgan_zoo/models/README.md, for how each was trained).
 register_pretrained(PretrainedCfg(
@@ -290,9 +292,7 @@ register_pretrained(PretrainedCfg(
         "l2_min20_avg": 1.071, "l2_min20_final": 2.419, "spread20_final": 1.583, "min20_over_mean3": 0.586,
     },
     notes="A small SC-GAN-l2 (variety loss 10, K 3) for trying the API on CPU, not a paper-size model: "
-          "it expects the quickstart's 64 x 64 rasters at 1 m/px. Trained with the zoo's defaults that are not "
-          "in the paper (input scales, full-map critic head, constant-velocity residual output, noise at every "
-          "decoder layer; see the model card).",
+          "it expects the quickstart's 64 x 64 rasters at 1 m/px. " + _NOT_IN_PAPER,
 ))
 
 register_pretrained(PretrainedCfg(
@@ -313,9 +313,7 @@ register_pretrained(PretrainedCfg(
     },
     notes="SC-GAN (no variety loss) at the CPU size of the 2000-step Table I: the best of its 3 seeds on the "
           "validation l2 mean@3 avg (seed 1, Adam 5e-4 / 5e-4 from the learning-rate search, betas 0.5 / 0.9). "
-          "Expects 64 x 64 rasters at 1 m/px; not a paper-size model. Trained with the zoo's defaults that are not "
-          "in the paper (input scales, full-map critic head, constant-velocity residual output, noise at every "
-          "decoder layer; see the model card).",
+          "Expects 64 x 64 rasters at 1 m/px; not a paper-size model. " + _NOT_IN_PAPER,
 ))
 
 
