@@ -529,8 +529,9 @@ def export_best(model: str, opts: argparse.Namespace, out: Path, tag: str) -> di
     from scgan_zoo.cli import cli_main
     from scgan_zoo.zoo import WEIGHTS_DIR, export_checkpoint
 
-    runs = [json.loads(f.read_text()) for f in sorted((out / "runs").glob(f"{model}.seed*.json"))]
-    runs, best = best_seed(runs, opts.select_metric, where=out / "runs")
+    pattern = f"{model}.seed*.json"
+    runs = [json.loads(f.read_text()) for f in sorted((out / "runs").glob(pattern))]
+    runs, best = best_seed(runs, opts.select_metric, where=out / "runs" / pattern)
     # zoo names are <registered model>.<tag>: SC-GAN-l2 is the scgan model trained with the variety loss
     name = f"scgan.l2_{tag}" if model == "scgan_l2" else f"{model}.{tag}"
     dest = WEIGHTS_DIR / f"{name}.ckpt"

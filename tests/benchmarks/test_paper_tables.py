@@ -123,3 +123,5 @@ def test_best_seed_competes_every_seed_and_refuses_a_lost_winner(tmp_path: Path)
     runs[0]["val_metrics"]["l2_mean3_avg"] = 1.9
     compared, best = paper_tables.best_seed(runs, "l2_mean3_avg", tmp_path)
     assert best["seed"] == 1 and [r["seed"] for r in compared] == [0, 1]  # the NaN run does not compete
+    with pytest.raises(SystemExit, match="no finished, trained run .* under .*scgan.seed"):
+        paper_tables.best_seed(runs[2:], "l2_mean3_avg", tmp_path / "scgan.seed*.json")
