@@ -328,19 +328,19 @@ register_pretrained(_synthetic_2000steps(
 ))
 
 register_pretrained(_synthetic_2000steps(
-    "scgan_l2", 0,
+    "scgan_l2", 1,
     name="scgan.l2_synthetic_2000steps",
     file="scgan.l2_synthetic_2000steps.ckpt",
-    sha256="d3fdb4f2c8c78a6011bfc3e42e8fa1676cebd167cb6bb8fb6b84994a2b706098",
+    sha256="5fad5265afd15e981cfd9ce466bce2b1f5be401628c90594c97a591b58f82d4b",
     # test split (5 scenes, 434 samples), 20 samples per actor, measured with this file (paper_tables --export-best)
     metrics={
-        "l2_mean3_avg": 1.698, "l2_mean3_final": 4.208, "ord_mean3_avg": 0.100, "ord_mean3_final": 0.372,
-        "orfp_mean3_avg": 7.03, "orfp_mean3_final": 20.58, "l2_min3_avg": 1.363, "l2_min3_final": 3.337,
-        "l2_min20_avg": 1.068, "l2_min20_final": 2.519, "spread20_final": 1.064, "min20_over_mean3": 0.629,
+        "l2_mean3_avg": 1.642, "l2_mean3_final": 4.036, "ord_mean3_avg": 0.083, "ord_mean3_final": 0.325,
+        "orfp_mean3_avg": 6.46, "orfp_mean3_final": 18.89, "l2_min3_avg": 1.315, "l2_min3_final": 3.201,
+        "l2_min20_avg": 1.007, "l2_min20_final": 2.384, "spread20_final": 1.013, "min20_over_mean3": 0.613,
     },
-    notes="SC-GAN-l2 (variety loss 10, best of 3) at the CPU size of the 2000-step Table II: its one seed so far "
-          "(seed 0, Adam 5e-4 / 5e-4 from the learning-rate search, betas 0.5 / 0.9). Expects 64 x 64 rasters "
-          "at 1 m/px; not a paper-size model. " + _NOT_IN_PAPER,
+    notes="SC-GAN-l2 (variety loss 10, best of 3) at the CPU size of the 2000-step Table II: the best of its "
+          "3 seeds on the validation l2 mean@3 avg (seed 1, Adam 5e-4 / 5e-4 from the learning-rate search, betas "
+          "0.5 / 0.9). Expects 64 x 64 rasters at 1 m/px; not a paper-size model. " + _NOT_IN_PAPER,
 ))
 
 
