@@ -273,10 +273,16 @@ def scgan(**kwargs: Any) -> SCGAN:
 
 _NOT_IN_PAPER = ("Trained with the zoo's defaults that are not in the paper (input scales, full-map critic head, "
                  "constant-velocity residual output, noise at every decoder layer; see the model card).")
-def _synthetic_2000steps(config: str, seed: int, **fields: Any) -> PretrainedCfg:
+
+
+def _synthetic_2000steps(config: str, seed: int, what: str, *, compare: str = "", **fields: Any) -> PretrainedCfg:
     """A checkpoint of the 2000-step synthetic tables (`benchmarks/results/synthetic_2000steps`): the data,
-    the command and the run record they share; ``fields`` holds the entry's own name, file, hash, metrics
-    and notes."""
+    the command, the run record and the seed selection they share. ``what`` opens the notes, ``compare``
+    follows the selection; ``fields`` holds the entry's own name, file, hash and test metrics (test split,
+    5 scenes, 434 samples, 20 samples per actor, measured with the file by paper_tables --export-best)."""
+    notes = (f"{what}: the best of its 3 seeds on the validation l2 mean@3 avg (seed {seed}, Adam 5e-4 / 5e-4 "
+             f"from the learning-rate search, betas 0.5 / 0.9){compare}. Expects 64 x 64 rasters at 1 m/px; not a "
+             "paper-size model. " + _NOT_IN_PAPER)
     return PretrainedCfg(
         task="scgan_zoo.tasks.TrajectoryGAN",
         trained_on="the built-in synthetic world of benchmarks/results/synthetic_2000steps (48 scenes, seed 0, "
@@ -285,6 +291,7 @@ def _synthetic_2000steps(config: str, seed: int, **fields: Any) -> PretrainedCfg
                f"--cpu-networks --steps 2000 --batch-size 32 (its run record: "
                f"benchmarks/results/synthetic_2000steps/runs/{config}.seed{seed}.json)",
         generator_steps=2000,
+        notes=notes,
         **fields,
     )
 
@@ -312,35 +319,27 @@ register_pretrained(PretrainedCfg(
 ))
 
 register_pretrained(_synthetic_2000steps(
-    "scgan", 1,
+    "scgan", 1, "SC-GAN (no variety loss) at the CPU size of the 2000-step Table I",
     name="scgan.synthetic_2000steps",
     file="scgan.synthetic_2000steps.ckpt",
     sha256="5cdfa5b21f1425f9901532f63804c6dfd15687fd7d43929caa31ea063b222096",
-    # test split (5 scenes, 434 samples), 20 samples per actor, measured with this file (paper_tables --export-best)
     metrics={
         "l2_mean3_avg": 1.741, "l2_mean3_final": 4.181, "ord_mean3_avg": 0.080, "ord_mean3_final": 0.303,
         "orfp_mean3_avg": 5.92, "orfp_mean3_final": 17.74, "l2_min3_avg": 1.648, "l2_min3_final": 3.972,
         "l2_min20_avg": 1.534, "l2_min20_final": 3.728, "spread20_final": 0.261, "min20_over_mean3": 0.882,
     },
-    notes="SC-GAN (no variety loss) at the CPU size of the 2000-step Table I: the best of its 3 seeds on the "
-          "validation l2 mean@3 avg (seed 1, Adam 5e-4 / 5e-4 from the learning-rate search, betas 0.5 / 0.9). "
-          "Expects 64 x 64 rasters at 1 m/px; not a paper-size model. " + _NOT_IN_PAPER,
 ))
 
 register_pretrained(_synthetic_2000steps(
-    "scgan_l2", 1,
+    "scgan_l2", 1, "SC-GAN-l2 (variety loss 10, best of 3) at the CPU size of the 2000-step Table II",
     name="scgan.l2_synthetic_2000steps",
     file="scgan.l2_synthetic_2000steps.ckpt",
     sha256="5fad5265afd15e981cfd9ce466bce2b1f5be401628c90594c97a591b58f82d4b",
-    # test split (5 scenes, 434 samples), 20 samples per actor, measured with this file (paper_tables --export-best)
     metrics={
         "l2_mean3_avg": 1.642, "l2_mean3_final": 4.036, "ord_mean3_avg": 0.083, "ord_mean3_final": 0.325,
         "orfp_mean3_avg": 6.46, "orfp_mean3_final": 18.89, "l2_min3_avg": 1.315, "l2_min3_final": 3.201,
         "l2_min20_avg": 1.007, "l2_min20_final": 2.384, "spread20_final": 1.013, "min20_over_mean3": 0.613,
     },
-    notes="SC-GAN-l2 (variety loss 10, best of 3) at the CPU size of the 2000-step Table II: the best of its "
-          "3 seeds on the validation l2 mean@3 avg (seed 1, Adam 5e-4 / 5e-4 from the learning-rate search, betas "
-          "0.5 / 0.9). Expects 64 x 64 rasters at 1 m/px; not a paper-size model. " + _NOT_IN_PAPER,
 ))
 
 
@@ -375,20 +374,16 @@ def gan_concat_scene(**kwargs: Any) -> BaselineGAN:
 
 
 register_pretrained(_synthetic_2000steps(
-    "gan_concat_scene", 1,
+    "gan_concat_scene", 1, "GAN-concat-scene, SC-GAN's baseline of Table I, at the CPU size of the 2000-step run",
+    compare="; compare it with scgan.synthetic_2000steps",
     name="gan_concat_scene.synthetic_2000steps",
     file="gan_concat_scene.synthetic_2000steps.ckpt",
     sha256="ff89994d89238bd0c5606767bf3cf35ae86f45bf979954c049fdce225ee5ce8e",
-    # test split (5 scenes, 434 samples), 20 samples per actor, measured with this file (paper_tables --export-best)
     metrics={
         "l2_mean3_avg": 2.020, "l2_mean3_final": 4.759, "ord_mean3_avg": 0.139, "ord_mean3_final": 0.495,
         "orfp_mean3_avg": 7.75, "orfp_mean3_final": 20.81, "l2_min3_avg": 1.804, "l2_min3_final": 4.193,
         "l2_min20_avg": 1.566, "l2_min20_final": 3.577, "spread20_final": 0.708, "min20_over_mean3": 0.776,
     },
-    notes="GAN-concat-scene, SC-GAN's baseline of Table I, at the CPU size of the 2000-step run: the best of its "
-          "3 seeds on the validation l2 mean@3 avg (seed 1, Adam 5e-4 / 5e-4 from the learning-rate search, betas "
-          "0.5 / 0.9); compare it with scgan.synthetic_2000steps. Expects 64 x 64 rasters at 1 m/px; not a "
-          "paper-size model. " + _NOT_IN_PAPER,
 ))
 
 

@@ -125,3 +125,10 @@ def test_best_seed_competes_every_seed_and_refuses_a_lost_winner(tmp_path: Path)
     assert best["seed"] == 1 and [r["seed"] for r in compared] == [0, 1]  # the NaN run does not compete
     with pytest.raises(SystemExit, match="no finished, trained run .* under .*scgan.seed"):
         paper_tables.best_seed(runs[2:], "l2_mean3_avg", tmp_path / "scgan.seed*.json")
+
+
+def test_export_best_without_finished_runs_names_the_model(tmp_path: Path) -> None:
+    (tmp_path / "runs").mkdir()
+    opts = argparse.Namespace(select_metric="l2_mean3_avg")
+    with pytest.raises(SystemExit, match=r"no finished, trained run .* under .*scgan_l2\.seed\*\.json"):
+        paper_tables.export_best("scgan_l2", opts, tmp_path, "tag")
