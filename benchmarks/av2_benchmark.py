@@ -135,6 +135,7 @@ def score(task: Any, dm: Any) -> dict[str, Any]:
 
 
 def run(opts: argparse.Namespace) -> dict[str, Any]:
+    from scgan_zoo.data.manifest import read_manifest, split_scenes
     from scgan_zoo.tasks import ForecastEvaluation, score_submission
 
     torch.set_num_threads(opts.threads)
@@ -173,7 +174,9 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         pred = make_cli(["--config", str(REPO / config), *common_args(opts, work / "predict", focal_root),
                     "--trainer.logger", "false", "--trainer.callbacks", yaml_value([writer]), "--data.predict_split", "test"])
         pred.trainer.predict(task, datamodule=pred.datamodule, return_predictions=False)
-        entry["submission_scored"] = score_submission(sub, opts.root)
+        # against the test split's scenarios: the folder also holds the train ones
+        test_ids = split_scenes(focal_root, read_manifest(focal_root), "test")[0]
+        entry["submission_scored"] = score_submission(sub, opts.root, scenarios=test_ids)
         results["models"][name] = entry
     results.update({
         "commands": {"fit": "python -m scgan_zoo fit " + " ".join(fit_args),

@@ -314,8 +314,9 @@ def quiet_lightning() -> None:
 
 
 def score_main(argv: list[str]) -> None:
-    """``score --predictions FILE --root DIR``: an Argoverse 2 submission scored against the scenarios' focal
-    tracks (leaderboard metrics at K = 1 and 6, printed as JSON)."""
+    """``score --predictions FILE --root DIR``: an Argoverse 2 submission scored against the futures of its
+    tracks (leaderboard metrics at K = 1 and 6, printed as JSON with how many scenarios were scored); every
+    scenario under DIR must be predicted (``--allow_missing``: a missing one counts as a miss)."""
     import json
 
     from scgan_zoo.metrics.av2_score import score_submission
@@ -324,8 +325,11 @@ def score_main(argv: list[str]) -> None:
     parser.add_argument("--predictions", type=Path, required=True, help="the submission parquet file")
     parser.add_argument("--root", type=Path, required=True, help="the Argoverse 2 folder of its scenarios")
     parser.add_argument("--k", type=int, nargs="+", default=[1, 6], help="numbers of modes scored")
+    parser.add_argument("--allow_missing", action="store_true",
+                        help="score scenarios of --root without a prediction as misses instead of refusing")
     cfg = parser.parse_args(argv)
-    print(json.dumps(score_submission(cfg.predictions, cfg.root, tuple(cfg.k)), indent=2))
+    print(json.dumps(score_submission(cfg.predictions, cfg.root, tuple(cfg.k), allow_missing=cfg.allow_missing),
+                     indent=2))
 
 
 def main(argv: list[str] | None = None) -> None:

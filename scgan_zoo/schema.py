@@ -338,3 +338,27 @@ class SampleConfig:
     min_track_category: int = 0  # Argoverse 2 track category: 2 = scored and focal only, 3 = focal only
     history_fade: bool = True  # draw past footprints with fading shades
     time_layout: TimeLayout = PAPER_LAYOUT  # which instants a sample holds
+    # "moving": every (actor, t) of a target type that moves and is observed at every instant of the layout;
+    # "benchmark": one sample per focal (min_track_category 3) or scored (2) track at `benchmark_step`, of any
+    # type and speed, its future as far as it is observed (`scgan_zoo.data.samples.eligible_targets`)
+    target_rule: str = "moving"
+    benchmark_step: int = 49  # t_c of the "benchmark" rule: Argoverse 2's last observed step (50 observed)
+
+    def eligibility(self) -> dict[str, Any]:
+        """Which (actor, t) pairs this config makes samples of, as the manifest records it per split."""
+        if self.target_rule not in ("moving", "benchmark"):
+            raise ValueError(f"SampleConfig.target_rule must be 'moving' or 'benchmark', got {self.target_rule!r}")
+        return eligibility_of({"target_rule": self.target_rule, "min_track_category": self.min_track_category,
+                               "benchmark_step": self.benchmark_step, "target_types": list(self.target_types),
+                               "min_speed": self.min_speed})
+
+
+def eligibility_of(sample: Mapping[str, Any]) -> dict[str, Any]:
+    """`SampleConfig.eligibility` from a manifest's ``write_config.sample`` dict; a manifest written before
+    the rule was recorded is of the "moving" rule (the only one there was)."""
+    rule = sample.get("target_rule", "moving")
+    if rule == "benchmark":
+        return {"rule": "benchmark", "targets": "focal" if int(sample.get("min_track_category", 0)) >= 3 else "scored",
+                "step": int(sample.get("benchmark_step", 49))}
+    return {"rule": "moving", "target_types": list(sample.get("target_types", ["vehicle", "bus"])),
+            "min_speed": float(sample.get("min_speed", 1.0)), "min_track_category": int(sample.get("min_track_category", 0))}

@@ -7,6 +7,14 @@ of av2's ``ChallengeSubmission``. In memory a submission is ``{scenario: (probs 
 
 * `write_submission` / `read_submission`: the file <-> that mapping, both validating (`check_submission`),
   errors naming the scenario (and the file); writing is atomic.
+* The single-agent challenge (one focal track per scenario) and the multi-agent one (every scored track;
+  mode k of each track is the scenario's joint mode k, one probability per scenario and mode) share the
+  format. av2's reader sorts all rows by probability with pandas' default (unstable) sort before grouping
+  by track: tied probabilities would leave the mode order, and so the joint modes, undefined. The file's
+  modes are therefore written by decreasing probability with ties separated (`separate_ties`: a 1e-9 step,
+  renormalized), so that any sort puts every track's modes in the same order.
+* `check_scenarios`: that a submission holds exactly the scenarios (and tracks) of a split, each missing or
+  unexpected one named.
 
 Who makes and scores one lives above: `scgan_zoo.tasks.AV2SubmissionWriter` (a predict run's samples as
 weighted modes) and `scgan_zoo.metrics.av2_score.score_submission` (against the scenarios' ground truth).
@@ -57,13 +65,57 @@ def check_submission(predictions: Mapping[str, tuple[np.ndarray, Mapping[str, np
                 raise SubmissionError(f"scenario {sid}, track {tid}: non-finite trajectory values")
 
 
+TIE_GAP = 1e-9
+"""The step `separate_ties` puts between modes of equal probability (before renormalizing)."""
+
+
+def separate_ties(probs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(order [K], probs [K])``: the modes by decreasing probability (ties: the lower index first), the
+    probabilities made strictly decreasing where some are equal (mode j gets ``(K - 1 - j) * TIE_GAP`` more,
+    then all are renormalized to sum to 1); without ties they are only reordered."""
+    probs = np.asarray(probs, dtype=np.float64)
+    order = np.argsort(-probs, kind="stable")
+    p = probs[order]
+    if p.size > 1 and (np.diff(p) >= 0).any():
+        p = p + TIE_GAP * np.arange(p.size - 1, -1, -1)
+        p = p / p.sum()
+    return order, p
+
+
+def check_scenarios(predictions: Mapping[str, tuple[np.ndarray, Mapping[str, np.ndarray]]],
+                    expected: Mapping[str, Any] | list[str], what: str = "the split") -> None:
+    """Raise `SubmissionError` unless ``predictions`` holds exactly the scenarios of ``expected`` (a list of
+    scenario ids, or ``{scenario: [track ids]}`` to check the tracks too), naming the missing and unexpected
+    ones (the first five of each) and how many of ``what``'s scenarios there are."""
+    want = dict.fromkeys(expected) if isinstance(expected, list) else dict(expected)
+    missing = [s for s in want if s not in predictions]
+    extra = [s for s in predictions if s not in want]
+    problems = []
+    if missing:
+        problems.append(f"{len(missing)} scenarios of {what} missing ({', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''})")
+    if extra:
+        problems.append(f"{len(extra)} scenarios not in {what} ({', '.join(extra[:5])}{' ...' if len(extra) > 5 else ''})")
+    for sid, tracks in want.items():
+        if tracks is None or sid not in predictions:
+            continue
+        got = set(predictions[sid][1])
+        if got != set(tracks):
+            problems.append(f"scenario {sid}: tracks {sorted(got)} predicted, {sorted(tracks)} expected")
+            break
+    if problems:
+        raise SubmissionError(f"the submission does not match the {len(want)} scenarios of {what}: " + "; ".join(problems))
+
+
 def write_submission(predictions: Submission, path: str | os.PathLike, steps: int = PRED_STEPS) -> Path:
-    """Validate ``predictions`` and write them to ``path`` (parquet, atomically)."""
+    """Validate ``predictions`` and write them to ``path`` (parquet, atomically), each scenario's modes by
+    decreasing probability with ties separated (`separate_ties`)."""
     check_submission(predictions, steps)
     rows: dict[str, list[Any]] = {c: [] for c in COLUMNS}
     for sid, (probs, tracks) in predictions.items():
+        order, probs = separate_ties(probs)
         for tid, traj in tracks.items():
-            for k, p in enumerate(np.asarray(probs, dtype=np.float64)):
+            traj = np.asarray(traj)[order]
+            for k, p in enumerate(probs):
                 rows["scenario_id"].append(str(sid))
                 rows["track_id"].append(str(tid))
                 rows["probability"].append(float(p))

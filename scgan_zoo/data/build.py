@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from scgan_zoo.data.manifest import WriteConfig
 from scgan_zoo.data.writer import SampleExtras, write_dataset
@@ -183,8 +183,13 @@ class Av2DatasetConfig(SampleLayout):
     path (the root itself included, so ``--root .../val`` works) that is a key of ``split_map`` (default: train/val/test map to themselves;
     others go to ``default_split``). With ``split="hash"`` scenarios are ordered by the SHA-1 of their
     id and cut into train/val/test by ``val_fraction``/``test_fraction`` (deterministic, by scene).
-    Targets: ``targets="all"`` takes every moving vehicle/bus (the paper used every actor at every
-    step), ``"scored"`` only scored and focal tracks (category >= 2), ``"focal"`` only the focal track.
+    Targets: ``targets="all"`` takes every moving vehicle/bus fully observed over its sample, at every step
+    (the paper used every actor at every step); ``"focal"`` and ``"scored"`` follow the challenge: one sample
+    per focal track (``"focal"``, the single-agent track) or per scored and focal track (category >= 2,
+    ``"scored"``, the multi-agent track) at the benchmark's t_c ``current_step`` in every split, of any type
+    and speed, its future written where the file has it (none in the test split's 50-step scenarios:
+    ``future_valid`` all False). Training can filter those samples when it reads them
+    (`scgan_zoo.data.filters`); the manifest records the rule of each split (``splits.<split>.eligibility``).
 
     Args:
         split: "by_folder" (train/val/test folders) or "hash" (by scenario id).
@@ -192,7 +197,8 @@ class Av2DatasetConfig(SampleLayout):
         default_split: output split of scenarios under no folder of split_map.
         val_fraction: fraction of scenarios in val, for split="hash".
         test_fraction: fraction of scenarios in test, for split="hash".
-        targets: "all" moving vehicles/buses, or only "scored" (and focal) tracks, or only the "focal" one.
+        targets: "all" moving vehicles/buses, or the challenge's "scored" (and focal) tracks, or its "focal" one.
+        current_step: t_c of ``targets`` "focal"/"scored": the last observed step (49: 50 observed states).
         scenes_per_shard: scenarios whose samples go into one shard (the unit of parallelism and resume).
         time_stride: keep every n-th eligible time step of each actor (1 = every step, as the paper).
         workers: processes converting in parallel (0 or 1: in this process).
@@ -205,16 +211,22 @@ class Av2DatasetConfig(SampleLayout):
     val_fraction: float = 0.1
     test_fraction: float = 0.1
     targets: Literal["all", "scored", "focal"] = "all"
+    current_step: int = 49
     scenes_per_shard: int = 16
     time_stride: int = 1
     workers: int = 0
     skip_bad: bool = False
 
+    benchmark_targets: ClassVar[bool] = True  # "focal"/"scored" take the challenge's rule (not INTERACTION's)
+
     def sample_config(self, min_track_category: int | None = None) -> SampleConfig:
         categories = {"all": 0, "scored": 2, "focal": 3}
         if self.targets not in categories:
             raise ValueError(f"Av2DatasetConfig.targets must be one of {sorted(categories)}, got {self.targets!r}")
-        return super().sample_config(categories[self.targets] if min_track_category is None else min_track_category)
+        config = super().sample_config(categories[self.targets] if min_track_category is None else min_track_category)
+        if self.benchmark_targets and self.targets != "all":
+            config.target_rule, config.benchmark_step = "benchmark", int(self.current_step)
+        return config
 
 
 class Av2SceneLoader:
@@ -368,6 +380,8 @@ class InteractionDatasetConfig(Av2DatasetConfig):
     future_steps: int = INTERACTION_LAYOUT.future_steps
     future_dt: float = INTERACTION_LAYOUT.future_dt
     maps: str | None = None
+
+    benchmark_targets: ClassVar[bool] = False  # the challenge's tracks, over every step of the case
 
 
 class InteractionSceneLoader:

@@ -19,7 +19,8 @@ import torch
 from torch.utils.data import DataLoader
 
 from scgan_zoo.batch import Batch
-from scgan_zoo.data.manifest import read_manifest
+from scgan_zoo.data.filters import SampleFilter
+from scgan_zoo.data.manifest import read_manifest, split_eligibility, split_future_observed
 from scgan_zoo.data.stream import ResumableLoader, ShardStream
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.schema import (
@@ -80,6 +81,15 @@ class TrajectoryDataModule(L.LightningDataModule):
         in_memory: keep the training split in memory after its first pass (read and decoded once, in the
             main process: the training loader then uses no worker processes). For small datasets, where
             a CPU run would otherwise re-read and re-decode every sample every epoch.
+        train_require_future: train only on samples whose whole future is observed (`scgan_zoo.data.filters`):
+            a dataset in the Argoverse 2 challenge's layout (``--targets focal|scored``) also holds targets
+            without one. A no-op where the manifest says every training sample has its future.
+        train_object_types: train only on targets of these ``meta.object_type`` values (e.g. ``[vehicle, bus]``
+            for a vehicle-raster model on the challenge's focal tracks, which can be pedestrians or cyclists);
+            None: every type. Validation, test and predict always read every sample.
+
+    ``validate``/``test`` (and validation during ``fit``) refuse a split holding samples without an observed
+    future (the challenge's test split): there is nothing to score them against; ``predict`` reads it.
     """
 
     def __init__(
@@ -99,6 +109,8 @@ class TrajectoryDataModule(L.LightningDataModule):
         synthetic: dict[str, Any] | None = None,
         train_metric_data: bool = False,
         in_memory: bool = False,
+        train_require_future: bool = True,
+        train_object_types: list[str] | None = None,
     ) -> None:
         super().__init__()
         for name, value, low in (("batch_size", batch_size, 1), ("eval_batch_size", eval_batch_size, 1),
@@ -114,6 +126,8 @@ class TrajectoryDataModule(L.LightningDataModule):
         self.epoch_batches, self.seed, self.strict = epoch_batches, seed, strict
         self.predict_split, self.synthetic = predict_split, synthetic
         self.train_metric_data, self.in_memory = train_metric_data, in_memory
+        self.train_filter = SampleFilter(train_require_future,
+                                         None if train_object_types is None else tuple(train_object_types))
         self.manifest: dict[str, Any] | None = None
         self._loaders: dict[str, ResumableLoader] = {}
 
@@ -212,7 +226,33 @@ class TrajectoryDataModule(L.LightningDataModule):
             in_memory=train and self.in_memory,
             layout=SampleShapes.from_manifest(self.manifest) if self.manifest is not None else None,
             name=split,
+            sample_filter=self._train_filter(split) if train else None,
         )
+
+    def _train_filter(self, split: str) -> SampleFilter | None:
+        """The training filter where it can drop something (the manifest knows when every future is observed)."""
+        f = self.train_filter
+        if f.require_future and f.object_types is None and self.manifest is not None \
+                and self.explicit.get(split) is None:
+            futures = split_future_observed(self.manifest, split)
+            if futures.get("some", 0) == 0 and futures.get("none", 0) == 0:
+                return None
+        return f if f.active else None
+
+    def require_observed_futures(self, split: str) -> None:
+        """Raise a clear error when ``split`` holds samples without an observed future (validate/test need one)."""
+        if self.root is None or self.explicit.get(split) is not None:
+            return
+        if self.manifest is None:
+            self.manifest = read_manifest(self.root)
+        none = split_future_observed(self.manifest, split).get("none", 0)
+        if none:
+            rule = split_eligibility(self.manifest, split)
+            raise ValueError(
+                f"TrajectoryDataModule: split {split!r} of {self.root} holds {none} samples without an observed future "
+                f"(targets {rule.get('targets', rule['rule'])}; the Argoverse 2 test split has none): validate/test have "
+                "nothing to score them against. Run `predict` on it (configs/av2_benchmark.yaml writes the challenge's "
+                "submission), or validate/test on a split with futures (val)")
 
     def _loader(self, split: str, train: bool, metrics: bool = True) -> ResumableLoader:
         # One loader object per split, so its position survives across epochs and checkpoints.
@@ -228,9 +268,11 @@ class TrajectoryDataModule(L.LightningDataModule):
         return self._loader("train", train=True)
 
     def val_dataloader(self) -> DataLoader:
+        self.require_observed_futures("val")
         return self._loader("val", train=False)
 
     def test_dataloader(self) -> DataLoader:
+        self.require_observed_futures("test")
         return self._loader("test", train=False)
 
     def predict_dataloader(self) -> DataLoader:

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from scgan_zoo.io import atomic_write_json
-from scgan_zoo.schema import READABLE_SCHEMA_VERSIONS, SCHEMA_VERSION, SampleConfig
+from scgan_zoo.schema import READABLE_SCHEMA_VERSIONS, SCHEMA_VERSION, SampleConfig, eligibility_of
 
 
 @dataclass
@@ -196,8 +196,10 @@ def _assemble_manifest(out: Path, info: dict[str, Any], jobs: list[ShardJob], re
                        metric_data: Mapping[str, bool], elapsed: float) -> dict[str, Any]:
     """The complete manifest from the finished shards' records."""
     manifest = {**info, "complete": True, "splits": {}, "seconds_this_run": elapsed}
+    eligibility = eligibility_of((info.get("write_config") or {}).get("sample") or {})
     for split in refs_by_split:
         shards, n, skipped, skipped_samples, status, repairs = [], 0, [], [], {}, {}
+        futures = {"all": 0, "some": 0, "none": 0}
         for j in (j for j in jobs if j.split == split):
             st = json.loads(j.files(out)[1].read_text())
             shards.append({"name": f"{j.name}.tar", "samples": st["samples"]})
@@ -208,6 +210,8 @@ def _assemble_manifest(out: Path, info: dict[str, Any], jobs: list[ShardJob], re
                 status[k] = status.get(k, 0) + v
             for k, v in st.get("repairs", {}).items():
                 repairs[k] = repairs.get(k, 0) + v
+            for k, v in st.get("future_observed", {"all": st["samples"]}).items():
+                futures[k] += v
         manifest["splits"][split] = {
             "samples": n,
             "scenes": len(refs_by_split[split]) - len(skipped),
@@ -217,8 +221,40 @@ def _assemble_manifest(out: Path, info: dict[str, Any], jobs: list[ShardJob], re
             "drivable_status": status,
             "repairs": repairs,
             "metric_data": bool(metric_data[split]),
+            "eligibility": eligibility,
+            "future_observed": futures,
         }
     return manifest
+
+
+def split_eligibility(manifest: Mapping[str, Any], split: str) -> dict[str, Any]:
+    """The target rule ``split`` was written with (`schema.SampleConfig.eligibility`): the manifest's entry, or
+    for a manifest written before it was recorded, the one its write config implies."""
+    entry = manifest.get("splits", {}).get(split, {}).get("eligibility")
+    return entry if entry is not None else eligibility_of((manifest.get("write_config") or {}).get("sample") or {})
+
+
+def split_future_observed(manifest: Mapping[str, Any], split: str) -> dict[str, int]:
+    """How many samples of ``split`` have ``all``, ``some`` or ``none`` of their future observed; a manifest written
+    before this was counted is of the "moving" rule, whose samples all have their whole future."""
+    info = manifest.get("splits", {}).get(split, {})
+    return dict(info.get("future_observed") or {"all": int(info.get("samples", 0)), "some": 0, "none": 0})
+
+
+def split_scenes(root: Path, manifest: Mapping[str, Any], split: str) -> tuple[list[str], list[dict[str, Any]]]:
+    """``(scene ids, skipped scenes)`` of ``split``, from its shard records: the ids of every scene converted, in
+    plan order, and the ``{"ref", "error"}`` of each one the conversion skipped (``skip_bad``)."""
+    ids: list[str] = []
+    skipped: list[dict[str, Any]] = []
+    for shard in manifest.get("splits", {}).get(split, {}).get("shards", []):
+        path = Path(root) / split / (Path(shard["name"]).stem + ".json")
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"{path}: unreadable shard record ({e})") from e
+        ids += [str(i) for i in record.get("scenes", [])]
+        skipped += record.get("skipped_scenes", [])
+    return ids, skipped
 
 
 def read_manifest(root: Path) -> dict[str, Any]:

@@ -8,7 +8,15 @@ a target when it is observed at every history step and every future point of the
 `TimeLayout` (the paper's: ``t-4 .. t`` and ``t+5, t+10, .., t+40`` on 10 Hz tracks), and it *moves*: its maximum speed over those steps is at least
 ``SampleConfig.min_speed`` (m/s); and its track category is at least
 ``SampleConfig.min_track_category`` (Argoverse 2 scored/focal modes). ``time_stride`` keeps every
-n-th such ``t`` of each actor.
+n-th such ``t`` of each actor. This is ``SampleConfig.target_rule = "moving"``.
+
+The benchmark rule (``target_rule = "benchmark"``, Argoverse 2's ``--targets focal`` / ``scored``) makes one
+sample per target track at ``SampleConfig.benchmark_step`` (t_c = 49: the last of the 50 observed steps),
+whatever its type and speed: the scene's focal track (``Scene.focal_track_id``, else the one track of
+category 3) with ``min_track_category = 3``, every track of category >= 2 (scored and focal) with 2. The
+history is what is observed of it, the future too: points past the scene's end (the test split's 50-step
+scenarios) or unobserved have ``future_valid`` False. A target not observed at t_c, or a scene shorter than
+t_c, is an error naming the scene (the challenge needs every such track predicted).
 """
 
 from __future__ import annotations
@@ -34,7 +42,10 @@ def track_offsets(scene: Scene, config: SampleConfig) -> tuple[np.ndarray, np.nd
 
 
 def eligible_targets(scene: Scene, config: SampleConfig, time_stride: int = 1) -> list[tuple[int, int]]:
-    """``(actor_index, t)`` pairs that become samples, in a deterministic order."""
+    """``(actor_index, t)`` pairs that become samples, in a deterministic order (the module's rules)."""
+    if config.target_rule == "benchmark":
+        return benchmark_targets(scene, config)
+    config.eligibility()  # a clear error for an unknown rule
     tracks = scene.tracks
     T = tracks.num_steps
     history_offsets, future_offsets = track_offsets(scene, config)
@@ -53,6 +64,31 @@ def eligible_targets(scene: Scene, config: SampleConfig, time_stride: int = 1) -
         ok &= tracks.states[i, :, V][idx].max(axis=1) >= config.min_speed
         out.extend((i, int(t)) for t in ts[ok][::time_stride])
     return out
+
+
+def benchmark_targets(scene: Scene, config: SampleConfig) -> list[tuple[int, int]]:
+    """The benchmark rule's ``(actor_index, benchmark_step)`` pairs (module docstring), tracks in scene order."""
+    tracks, t = scene.tracks, int(config.benchmark_step)
+    history_offsets, _ = track_offsets(scene, config)
+    if t >= tracks.num_steps:
+        raise ValueError(f"scene {scene.scene_id}: {tracks.num_steps} steps, so no benchmark step {t} (t_c)")
+    if t + history_offsets[0] < 0:
+        raise ValueError(f"scene {scene.scene_id}: the layout's history reaches {-history_offsets[0]} steps back from "
+                         f"the benchmark step {t}, before the scenario starts")
+    if config.min_track_category >= 3:
+        if scene.focal_track_id is not None and scene.focal_track_id in tracks.ids:
+            actors = [tracks.ids.index(scene.focal_track_id)]
+        else:
+            actors = [int(i) for i in np.flatnonzero(tracks.categories >= 3)]
+            if len(actors) != 1:
+                raise ValueError(f"scene {scene.scene_id}: {len(actors)} tracks of category 3 (focal) and no "
+                                 "focal_track_id; the focal rule needs exactly one")
+    else:
+        actors = [int(i) for i in np.flatnonzero(tracks.categories >= config.min_track_category)]
+    unobserved = [tracks.ids[i] for i in actors if not tracks.valid[i, t]]
+    if unobserved:
+        raise ValueError(f"scene {scene.scene_id}: target track(s) {unobserved} not observed at the benchmark step {t}")
+    return [(i, t) for i in actors]
 
 
 def sample_meta(

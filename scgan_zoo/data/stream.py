@@ -37,7 +37,7 @@ import logging
 import math
 import multiprocessing
 import random
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -139,6 +139,8 @@ class ShardStream(IterableDataset):
         rank, world_size: this process's DDP position. epoch_batches: batches per rank and epoch
             (training; default from ``counts``). shuffle_buffer: samples in the shuffle buffer.
         seed: base seed. strict: raise on bad samples instead of skipping them.
+        sample_filter: ``raw sample -> keep?`` (`scgan_zoo.data.filters.SampleFilter`), applied as samples are
+            read, before shuffling and the resumption skip; the epoch length still counts every sample.
     """
 
     def __init__(
@@ -158,6 +160,7 @@ class ShardStream(IterableDataset):
         in_memory: bool = False,
         layout: SampleShapes | None = None,
         name: str = "?",
+        sample_filter: Callable[[dict[str, Any]], bool] | None = None,
     ) -> None:
         if not urls:
             raise ValueError("ShardStream: no shard URLs given")
@@ -179,6 +182,7 @@ class ShardStream(IterableDataset):
         self.in_memory = in_memory
         self.layout = layout
         self.name = name
+        self.sample_filter = sample_filter
         # Shared with the DataLoader's workers (inherited when they start): corrupt samples, samples lost
         # with damaged shards, damaged shards. The main process reports them when a pass ends.
         self.counts_shared = multiprocessing.get_context().Array("q", 3, lock=True)
@@ -233,6 +237,7 @@ class ShardStream(IterableDataset):
             index = yielded = 0
             # A damaged shard is counted by one slot only (in by-sample mode every slot reads every shard).
             shards = (self._shard_samples(i, by_shard or i % slots == slot) for i in mine)
+            keep = self.sample_filter
             for sample in itertools.chain.from_iterable(shards):
                 if by_shard or index % slots == slot:
                     yielded += 1
@@ -241,7 +246,8 @@ class ShardStream(IterableDataset):
             if not cycle:
                 return
             if yielded == 0:
-                raise RuntimeError(f"no readable samples in shards {[self.urls[i] for i in mine]}")
+                why = "" if keep is None else f" that the filter keeps ({getattr(keep, 'describe', lambda: keep)()})"
+                raise RuntimeError(f"no readable samples{why} in shards {[self.urls[i] for i in mine]}")
 
     def use_context(self, context: Any) -> None:
         """Create the shared skip counts in ``context`` (a start method name or a multiprocessing context), the
@@ -271,9 +277,11 @@ class ShardStream(IterableDataset):
         read error, is damaged: its lost samples are remembered (`_damage`) and, with ``count``, reported."""
         self._read_failed, self._current_url = False, self.urls[i]
         n = 0
+        keep = self.sample_filter  # here, so that the in-memory cache holds only the kept samples
         for s in samples_of(self.urls[i], self._handle_read_error):
             n += 1
-            yield s
+            if keep is None or keep(s):
+                yield s
         expected = self.counts[i] if self.counts is not None else None
         if self._read_failed or (expected is not None and n < expected):
             self._damage[i] = (n, max(0, expected - n) if expected is not None else None)

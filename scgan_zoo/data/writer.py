@@ -21,6 +21,8 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from scgan_zoo.data.codec import encode_sample
 from scgan_zoo.data.manifest import (
     ShardJob,
@@ -65,6 +67,12 @@ def write_shard(path: Path, samples: Iterable[dict[str, Any]]) -> int:
     return n
 
 
+def future_observed(future_valid: Any) -> str:
+    """``"all"``, ``"some"`` or ``"none"``: how much of a sample's future (``future_valid [T]``) is observed."""
+    valid = np.asarray(future_valid, dtype=bool)
+    return "all" if valid.all() else "some" if valid.any() else "none"
+
+
 def sample_extras(load_scene: SceneLoader, ref: Any, scene: Scene, split: str) -> SampleExtras | None:
     """What a scene loader adds to the samples of ``scene`` in ``split``: its ``sample_extras(ref, scene, split)``
     where it has that method (`scgan_zoo.data.build.SyntheticSceneLoader`: the oracle in val/test), else None."""
@@ -80,7 +88,7 @@ def build_shard(job: ShardJob, out: str, load_scene: SceneLoader, cfg: WriteConf
     tar_path, json_path = job.files(Path(out))
     t0 = time.perf_counter()
     stats: dict[str, Any] = {"scenes": [], "skipped_scenes": [], "skipped_samples": [], "samples": 0,
-                             "drivable_status": {}, "repairs": {}}
+                             "drivable_status": {}, "repairs": {}, "future_observed": {"all": 0, "some": 0, "none": 0}}
 
     def samples() -> Iterable[dict[str, Any]]:
         for ref in job.scene_refs:
@@ -120,6 +128,7 @@ def build_shard(job: ShardJob, out: str, load_scene: SceneLoader, cfg: WriteConf
                     continue
                 st = s["meta"]["drivable_status"]
                 stats["drivable_status"][st] = stats["drivable_status"].get(st, 0) + 1
+                stats["future_observed"][future_observed(s["future_valid"])] += 1
                 yield encode_sample(s)
 
     stats["samples"] = write_shard(tar_path, samples())

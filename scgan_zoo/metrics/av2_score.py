@@ -9,6 +9,7 @@ whose points all lie in the map's drivable areas). The file format is `scgan_zoo
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -23,14 +24,29 @@ from scgan_zoo.sources.argoverse2 import find_scenarios, load_map, load_tracks
 
 
 def score_submission(path: str | os.PathLike, root: str | os.PathLike, ks: tuple[int, ...] = (1, 6),
-                     history_steps: int = 50) -> dict[str, Any]:
-    """Score a submission against the focal tracks' futures in the Argoverse 2 folder ``root``: leaderboard
-    metrics (`scgan_zoo.metrics.leaderboard_metrics`) at each ``k``, in the world frame. Every scenario of the
-    submission must be in ``root``; ground-truth points that are not observed are left out."""
+                     history_steps: int = 50, allow_missing: bool = False,
+                     scenarios: Iterable[str] | None = None) -> dict[str, Any]:
+    """Score a submission against its tracks' futures in the Argoverse 2 folder ``root`` (a val folder):
+    leaderboard metrics (`scgan_zoo.metrics.leaderboard_metrics`) at each ``k``, in the world frame, over every
+    track of the file (a multi-agent file's tracks each scored as one). Every scenario of the submission must be
+    in ``root``; ground-truth points that are not observed are left out.
+
+    The submission must predict every scenario under ``root`` (or of ``scenarios``, ids); a missing one is an
+    error naming it, or with ``allow_missing`` a miss (av2's evaluation counts it so): ``miss_rate_<k>`` then
+    counts each missing scenario as one missed track, the other metrics are over the scored tracks.
+    ``scenarios`` / ``scenarios_expected`` / ``scenarios_missing`` / ``tracks`` say what was scored."""
     sub = read_submission(path)
     files = {p.parent.name: p for p in find_scenarios(Path(root))}
+    expected = list(files) if scenarios is None else [str(s) for s in scenarios]
+    missing = [sid for sid in expected if sid not in sub]
+    if missing and not allow_missing:
+        raise SubmissionError(
+            f"{path}: {len(missing)} of the {len(expected)} scenarios under {root} have no prediction "
+            f"({', '.join(sorted(missing)[:5])}{' ...' if len(missing) > 5 else ''}); score against the folder of the "
+            "submission's split, or allow_missing (--allow_missing) to count them as misses")
     board = leaderboard_metrics(ks)
     compliant = {k: [0.0, 0] for k in ks}  # (modes with every point in the drivable area, modes)
+    scored_tracks = 0
     for sid, (probs, tracks) in sorted(sub.items()):
         if sid not in files:
             raise SubmissionError(f"{path}: scenario {sid} is not under {root}")
@@ -44,7 +60,9 @@ def score_submission(path: str | os.PathLike, root: str | os.PathLike, ks: tuple
             future = data.tracks.states[i, history_steps:history_steps + steps, :2]
             valid = data.tracks.valid[i, history_steps:history_steps + steps]
             if future.shape[0] != steps:
-                raise SubmissionError(f"{path}: scenario {sid} has {future.shape[0]} future steps, the submission {steps}")
+                raise SubmissionError(f"{path}: scenario {sid} has {future.shape[0]} future steps, the submission {steps} "
+                                      "(a test-split scenario has no future to score against)")
+            scored_tracks += 1
             inside = shapely.contains_xy(area, traj[..., 0], traj[..., 1])  # [K, T]; modes by probability
             for k in ks:
                 modes_k = torch.as_tensor(inside[:k])
@@ -58,7 +76,12 @@ def score_submission(path: str | os.PathLike, root: str | os.PathLike, ks: tuple
             board.update(torch.as_tensor(traj)[None], torch.as_tensor(track_probs)[None],
                          torch.as_tensor(np.nan_to_num(future))[None], torch.as_tensor(valid)[None])
     dac = {f"dac_{k}": c / n for k, (c, n) in compliant.items()}
-    return {"scenarios": len(sub), **leaderboard_names(board.compute()), **dac}
+    values = leaderboard_names(board.compute())
+    if missing:  # each missing scenario: one track missed at every k
+        for name in [n for n in values if n.startswith("miss_rate_")]:
+            values[name] = (values[name] * scored_tracks + len(missing)) / (scored_tracks + len(missing))
+    return {"scenarios": len(sub), "scenarios_expected": len(expected), "scenarios_missing": len(missing),
+            "tracks": scored_tracks, **values, **dac}
 
 
 def _drivable_area(scenario: Path) -> Any:

@@ -47,7 +47,7 @@ from scgan_zoo.metrics.functional._common import OverSamples, Path, Point
 from scgan_zoo.metrics.functional.displacement import displacement_error, displacement_errors
 from scgan_zoo.metrics.functional.forecasting import forecasting_metrics, top_k_modes
 from scgan_zoo.metrics.functional.interpret import interpret_metrics, longitudinal_threshold
-from scgan_zoo.metrics.functional.modes import ModeMethod, samples_to_modes
+from scgan_zoo.metrics.functional.modes import ModeMethod, joint_samples_to_modes, samples_to_modes
 from scgan_zoo.metrics.functional.offroad import (
     FieldLookup,
     fast_offroad_distance,
@@ -89,6 +89,7 @@ __all__ = [
     "oracle_displacement_error",
     "oracle_matches",
     "oracle_precision",
+    "joint_samples_to_modes",
     "samples_to_modes",
     "segment_distance",
     "top_k_modes",

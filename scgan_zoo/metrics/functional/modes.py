@@ -15,6 +15,9 @@ Methods:
   average of two ways around an obstacle); every sample counts for its nearest pick, which sets the
   probabilities.
 
+`joint_samples_to_modes(samples [B, A, N, T, 2], k)` does the same for A agents at once (joint modes, for
+the multi-agent leaderboards), clustering by the A endpoints together.
+
 When fewer than k samples differ (a collapsed generator) the extra modes repeat a sample with
 probability 0.
 
@@ -65,7 +68,33 @@ def samples_to_modes(
         raise ValueError(f"k must be in [1, N = {N}] (the number of samples), got {k}")
     if method not in ("kmeans", "farthest"):
         raise ValueError(f"method must be 'kmeans' or 'farthest', got {method!r}")
-    ends = samples[:, :, -1].double()  # [B, N, 2]
+    return _cluster_modes(samples, samples[:, :, -1].double(), k, method, iterations)
+
+
+def joint_samples_to_modes(
+    samples: Tensor, k: int, method: ModeMethod = "kmeans", iterations: int = 10
+) -> tuple[Tensor, Tensor]:
+    """``k`` joint modes ``[B, k, A, T, 2]`` of A agents and their probabilities ``[B, k]`` from ``samples
+    [B, A, N, T, 2]``, sample n of every agent being one joint future (the multi-agent leaderboards): as
+    `samples_to_modes`, clustering the N joint samples by all A endpoints at once (a point of 2A coordinates),
+    so that mode j of every agent is the same cluster of joint samples."""
+    if samples.ndim != 5 or samples.shape[-1] != 2:
+        raise ValueError(f"samples must be [B, A, N, T, 2], got {tuple(samples.shape)}")
+    B, A, N, T, _ = samples.shape
+    if not 1 <= k <= N:
+        raise ValueError(f"k must be in [1, N = {N}] (the number of samples), got {k}")
+    if method not in ("kmeans", "farthest"):
+        raise ValueError(f"method must be 'kmeans' or 'farthest', got {method!r}")
+    joint = samples.transpose(1, 2).reshape(B, N, A * T, 2)  # one trajectory of A * T points per joint sample
+    ends = samples[:, :, :, -1].transpose(1, 2).reshape(B, N, 2 * A).double()
+    modes, probs = _cluster_modes(joint, ends, k, method, iterations)
+    return modes.reshape(B, k, A, T, 2), probs
+
+
+def _cluster_modes(samples: Tensor, ends: Tensor, k: int, method: ModeMethod, iterations: int) -> tuple[Tensor, Tensor]:
+    """Modes ``[B, k, P, 2]`` and probabilities ``[B, k]`` of ``samples [B, N, P, 2]`` clustered by their points
+    ``ends [B, N, D]`` (float64), by decreasing probability."""
+    B, N = samples.shape[:2]
     rows = torch.arange(B, device=samples.device)[:, None]
     picks = farthest_point_indices(ends, k)  # [B, k]
     if method == "farthest":
