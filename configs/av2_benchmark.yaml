@@ -6,8 +6,12 @@
 #     --field_height 150 --field_width 100 --field_resolution 1.0 --field_origin "[50, 50]"
 #   python -m scgan_zoo fit --config configs/av2_benchmark.yaml
 #   python -m scgan_zoo test --config configs/av2_benchmark.yaml --ckpt_path runs/av2_benchmark/checkpoints/last.ckpt
+#   python -m scgan_zoo predict --config configs/av2_benchmark.yaml --ckpt_path CKPT --data.predict_split test
 # (validation and test also log the leaderboard's minADE/minFDE/miss rate/brier-minFDE at K = 1 and 6;
-# `predict` writes the challenge's submission file.) benchmarks/av2_benchmark.py runs it on the shared sample.
+# `predict` writes the challenge's submission file with every scenario of the split: the focal track of each,
+# of any type; `validate`/`test` refuse the test split, which has no futures.) Training reads the vehicles and
+# buses with their whole future observed (train_object_types, train_require_future): SC-GAN's domain.
+# benchmarks/av2_benchmark.py runs it on the shared sample.
 seed_everything: 0
 trainer:
   accelerator: auto
@@ -78,3 +82,5 @@ data:
   shuffle_buffer: 500
   seed: 0
   synthetic: null
+  train_require_future: true     # the challenge's conversion also holds targets without a future (test split)
+  train_object_types: [vehicle, bus]   # focal tracks can be pedestrians or cyclists: predicted, not trained on

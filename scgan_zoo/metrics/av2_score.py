@@ -38,6 +38,9 @@ def score_submission(path: str | os.PathLike, root: str | os.PathLike, ks: tuple
     sub = read_submission(path)
     files = {p.parent.name: p for p in find_scenarios(Path(root))}
     expected = list(files) if scenarios is None else [str(s) for s in scenarios]
+    unknown = [sid for sid in sorted(sub) if sid not in files]
+    if unknown:
+        raise SubmissionError(f"{path}: scenario {unknown[0]} is not under {root}")
     missing = [sid for sid in expected if sid not in sub]
     if missing and not allow_missing:
         raise SubmissionError(
@@ -48,8 +51,6 @@ def score_submission(path: str | os.PathLike, root: str | os.PathLike, ks: tuple
     compliant = {k: [0.0, 0] for k in ks}  # (modes with every point in the drivable area, modes)
     scored_tracks = 0
     for sid, (probs, tracks) in sorted(sub.items()):
-        if sid not in files:
-            raise SubmissionError(f"{path}: scenario {sid} is not under {root}")
         data = load_tracks(files[sid])
         area = _drivable_area(files[sid])
         for tid, traj in tracks.items():

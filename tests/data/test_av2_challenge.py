@@ -223,3 +223,51 @@ def test_training_filters_by_type_and_observed_future(challenge) -> None:
         next(iter(anyone.make_stream("test", train=True)))
     lenient = TrajectoryDataModule(root=str(root), batch_size=1, num_workers=0, train_require_future=False)
     assert not next(iter(lenient.make_stream("test", train=True))).future_valid.any()
+
+
+# ------------------------------------------------------------------------------ the rule, on one real scene
+def _cut(scene, steps: int):
+    """``scene`` with only its first ``steps`` steps."""
+    from dataclasses import replace
+
+    from scgan_zoo.scene import Tracks
+
+    tr = scene.tracks
+    tracks = Tracks(ids=tr.ids, object_types=tr.object_types, sizes=tr.sizes, states=tr.states[:, :steps].copy(),
+                    valid=tr.valid[:, :steps].copy(), categories=tr.categories)
+    return replace(scene, tracks=tracks, timestamps=scene.timestamps[:steps])
+
+
+def test_the_benchmark_rule_and_its_errors(av2_sample) -> None:
+    from scgan_zoo.data.samples import eligible_targets
+    from scgan_zoo.sources.argoverse2 import find_scenarios, load_scenario
+
+    path = find_scenarios(av2_sample)[2]
+    scene = load_scenario(path)
+    focal = Av2DatasetConfig(targets="focal", **TINY).sample_config()
+    scored = Av2DatasetConfig(targets="scored", **TINY).sample_config()
+    assert eligible_targets(scene, focal) == [(scene.tracks.ids.index(scene.focal_track_id), 49)]
+    want = [scene.tracks.ids.index(t) for t in _targets_of(path, 2)]
+    assert sorted(eligible_targets(scene, scored)) == sorted((i, 49) for i in want)
+    # a test-split scenario (50 steps) still gives its targets; a shorter one cannot hold t_c
+    assert eligible_targets(_cut(scene, 50), scored) == eligible_targets(scene, scored)
+    with pytest.raises(ValueError, match=f"scene {scene.scene_id}: 40 steps, so no benchmark step 49"):
+        eligible_targets(_cut(scene, 40), focal)
+    early = Av2DatasetConfig(targets="focal", current_step=20, **TINY).sample_config()
+    with pytest.raises(ValueError, match="history reaches 49 steps back from the benchmark step 20"):
+        eligible_targets(scene, early)
+    gone = _cut(scene, 110)
+    gone.tracks.valid[want[-1], 49] = False
+    with pytest.raises(ValueError, match=f"{scene.tracks.ids[want[-1]]}.*not observed at the benchmark step 49"):
+        eligible_targets(gone, scored)
+    # the old rule is unchanged by the new fields: moving vehicles and buses, never the test split's futureless ones
+    moving = Av2DatasetConfig(targets="all", **TINY).sample_config()
+    assert moving.eligibility()["rule"] == "moving" and eligible_targets(_cut(scene, 50), moving) == []
+
+
+def test_manifests_written_before_the_rule_was_recorded_read_as_the_moving_rule() -> None:
+    old = {"write_config": {"sample": {"target_types": ["vehicle", "bus"], "min_speed": 1.0, "min_track_category": 3}},
+           "splits": {"val": {"samples": 7}}}
+    assert split_eligibility(old, "val") == {"rule": "moving", "target_types": ["vehicle", "bus"], "min_speed": 1.0,
+                                             "min_track_category": 3}
+    assert split_future_observed(old, "val") == {"all": 7, "some": 0, "none": 0}

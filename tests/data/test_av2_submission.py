@@ -7,7 +7,15 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from scgan_zoo.data.av2_submission import SubmissionError, check_submission, read_submission, write_submission
+from scgan_zoo.data.av2_submission import (
+    TIE_GAP,
+    SubmissionError,
+    check_scenarios,
+    check_submission,
+    read_submission,
+    separate_ties,
+    write_submission,
+)
 
 
 def _predictions(steps: int = 60) -> dict:
@@ -58,3 +66,40 @@ def test_av2_reads_the_file_back(tmp_path) -> None:
     probs, tracks = theirs.predictions["s2"]
     np.testing.assert_allclose(probs, [0.9, 0.1, 0.0])
     assert tracks["t2"].shape == (3, 60, 2)
+
+
+def test_ties_are_separated_so_that_every_sort_gives_one_mode_order() -> None:
+    order, p = separate_ties(np.array([0.25, 0.5, 0.25, 0.0, 0.0]))
+    assert order.tolist() == [1, 0, 2, 3, 4]  # by probability, ties by index
+    assert (np.diff(p) < 0).all() and np.isclose(p.sum(), 1.0)
+    want = np.array([0.5, 0.25, 0.25, 0.0, 0.0]) + TIE_GAP * np.array([4, 3, 2, 1, 0])
+    np.testing.assert_allclose(p, want / want.sum(), rtol=0, atol=1e-15)
+    order, p = separate_ties(np.array([0.2, 0.7, 0.1]))  # no tie: only reordered
+    assert order.tolist() == [1, 0, 2] and p.tolist() == [0.7, 0.2, 0.1]
+
+
+def test_multi_agent_joint_modes_keep_their_order_through_the_file(tmp_path) -> None:
+    """Two tracks whose mode j belongs together, with tied probabilities: every reader must pair them again."""
+    probs = np.full(6, 1 / 6)
+    base = np.arange(6, dtype=np.float64)[:, None, None] * np.ones((6, 60, 2))  # mode j sits at (j, j)
+    sub = {"s": (probs, {"a": base, "b": base + 100.0})}
+    path = write_submission(sub, tmp_path / "multi.parquet")
+    p = pq.read_table(path).column("probability").to_numpy()
+    assert len(set(p[:6].tolist())) == 6  # no two modes share a probability in the file
+    back_probs, back = read_submission(path)["s"]
+    np.testing.assert_allclose(back["b"] - back["a"], 100.0)  # mode j of a still pairs with mode j of b
+    submission = pytest.importorskip("av2.datasets.motion_forecasting.eval.submission", exc_type=ImportError)
+    their_probs, theirs = submission.ChallengeSubmission.from_parquet(path).predictions["s"]
+    np.testing.assert_allclose(theirs["b"] - theirs["a"], 100.0)
+    np.testing.assert_allclose(their_probs, back_probs)
+
+
+def test_check_scenarios_names_the_missing_the_unexpected_and_wrong_tracks() -> None:
+    preds = _predictions()
+    check_scenarios(preds, ["s1", "s2"])
+    with pytest.raises(SubmissionError, match=r"match the 3 scenarios of split 'test': 1 scenarios of split 'test' missing \(s3\)"):
+        check_scenarios(preds, ["s1", "s2", "s3"], what="split 'test'")
+    with pytest.raises(SubmissionError, match=r"1 scenarios not in the split \(s2\)"):
+        check_scenarios(preds, ["s1"])
+    with pytest.raises(SubmissionError, match=r"scenario s1: tracks \['t1'\] predicted, \['t1', 'x'\] expected"):
+        check_scenarios(preds, {"s1": ["t1", "x"], "s2": None})

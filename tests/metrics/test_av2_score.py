@@ -26,10 +26,15 @@ def test_the_score_command_prints_the_metrics(av2_sample, tmp_path, capsys) -> N
     truth = data.tracks.states[i, 50:110, :2]
     sub = {data.scenario_id: (np.array([1.0]), {data.focal_track_id: truth[None] + np.array([0.0, 1.0])})}
     path = write_submission(sub, tmp_path / "sub.parquet")
-    main(["score", "--predictions", str(path), "--root", str(av2_sample)])  # in-process: what __main__ calls
+    # the sample folder holds two more scenarios: refused, or with --allow_missing scored as two misses
+    with pytest.raises(SystemExit) as refused:
+        main(["score", "--predictions", str(path), "--root", str(av2_sample)])
+    assert refused.value.code == 2 and "2 of the 3 scenarios" in capsys.readouterr().err
+    main(["score", "--predictions", str(path), "--root", str(av2_sample), "--allow_missing"])  # in-process
     out = json.loads(capsys.readouterr().out)
     assert out["scenarios"] == 1 and out["min_fde_6"] == pytest.approx(1.0) and out["min_ade_1"] == pytest.approx(1.0)
-    assert out["miss_rate_6"] == 0.0
+    assert out["scenarios_expected"] == 3 and out["scenarios_missing"] == 2
+    assert out["miss_rate_6"] == pytest.approx(2 / 3)  # the predicted track is no miss, the two missing ones are
     with pytest.raises(SystemExit) as bad:
         main(["score", "--predictions", str(tmp_path / "missing.parquet"), "--root", str(av2_sample)])
     assert bad.value.code == 2 and "missing.parquet" in capsys.readouterr().err

@@ -91,3 +91,11 @@ def test_against_the_av2_metric_functions() -> None:
         ref["brier_min_fde"].append(av2.compute_brier_fde(m, t, p, normalize=True)[j])
     for key, values in ref.items():
         assert float(ours[key]) == pytest.approx(float(np.mean(values)), rel=1e-9), key
+
+
+def test_top_k_modes_breaks_ties_by_the_earlier_mode() -> None:
+    modes = torch.arange(4, dtype=torch.float64)[None, :, None, None].expand(1, 4, 3, 2)  # mode j everywhere at j
+    chosen, p = top_k_modes(modes, torch.tensor([[0.3, 0.3, 0.3, 0.1]], dtype=torch.float64), 2)
+    assert chosen[0, :, 0, 0].tolist() == [0.0, 1.0] and p[0].tolist() == [0.5, 0.5]
+    chosen, _ = top_k_modes(modes, torch.tensor([[0.1, 0.3, 0.3, 0.3]], dtype=torch.float64), 1)
+    assert chosen[0, :, 0, 0].tolist() == [1.0]

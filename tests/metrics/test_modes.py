@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from scgan_zoo.metrics.functional.modes import farthest_point_indices, samples_to_modes
+from scgan_zoo.metrics.functional.modes import farthest_point_indices, joint_samples_to_modes, samples_to_modes
 from scgan_zoo.models import create_model
 
 
@@ -59,3 +59,20 @@ def test_bad_arguments() -> None:
         samples_to_modes(torch.zeros(1, 3, 2, 2), 2, method="dbscan")
     with pytest.raises(ValueError, match=r"\[B, N, T, 2\]"):
         samples_to_modes(torch.zeros(3, 2, 2), 2)
+
+
+def test_joint_modes_cluster_the_agents_together() -> None:
+    """Agent 0 goes one way in samples 0-5 and another in 6-7; agent 1 the reverse split (0-1 / 2-7): the joint
+    futures form three clusters (0-1, 2-5, 6-7), which neither agent's own clustering gives."""
+    s = _two_groups()[0]  # [8, 3, 2]: samples 0-5 group a, 6-7 group b
+    agent1 = torch.cat((s[6:], s[:6]))  # samples 0-1 group b, 2-7 group a
+    modes, probs = joint_samples_to_modes(torch.stack((s, agent1))[None], 3)
+    torch.testing.assert_close(probs, torch.tensor([[0.5, 0.25, 0.25]]))
+    for members in ([2, 3, 4, 5], [0, 1], [6, 7]):  # each cluster is one joint mode: both agents' means, its mass
+        assert any(torch.allclose(modes[0, j, 0], s[members].mean(0)) and torch.allclose(modes[0, j, 1], agent1[members].mean(0))
+                   and float(probs[0, j]) == len(members) / 8 for j in range(3)), members
+    # one agent: the same as samples_to_modes
+    single, p1 = samples_to_modes(s[None], 2)
+    joint, p2 = joint_samples_to_modes(s[None, None], 2)
+    torch.testing.assert_close(joint[:, :, 0], single)
+    torch.testing.assert_close(p2, p1)

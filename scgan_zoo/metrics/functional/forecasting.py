@@ -36,7 +36,9 @@ def top_k_modes(modes: Tensor, probs: Tensor, k: int) -> tuple[Tensor, Tensor]:
         raise ValueError(f"k must be in [1, {modes.shape[1]}] (the number of modes), got {k}")
     if not bool(torch.isfinite(probs).all()) or bool((probs < 0).any()):
         raise ValueError("probs must be finite and non-negative")
-    p, idx = probs.topk(k, dim=1)  # ties: the earlier mode
+    # a stable sort, so that ties take the earlier mode (`Tensor.topk` picks any of them)
+    idx = probs.argsort(dim=1, descending=True, stable=True)[:, :k]
+    p = probs.gather(1, idx)
     chosen = modes.gather(1, idx[:, :, None, None].expand(-1, -1, *modes.shape[2:]))
     total = p.sum(1, keepdim=True)
     p = torch.where(total > 0, p / total.clamp_min(1e-30), torch.full_like(p, 1.0 / k))
