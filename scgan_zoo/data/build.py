@@ -373,6 +373,9 @@ class InteractionDatasetConfig(Av2DatasetConfig):
             track file that has one).
         skip_bad: drop and count bad lines, skip (and record) scenes without a usable map and the test
             (``obs``) files, instead of stopping.
+
+    ``current_step`` (from `Av2DatasetConfig`) is not used: INTERACTION's targets take the moving rule at every
+    step of the case.
     """
 
     history_steps: int = INTERACTION_LAYOUT.history_steps
