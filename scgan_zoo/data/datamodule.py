@@ -276,7 +276,18 @@ class TrajectoryDataModule(L.LightningDataModule):
         return self._loader("test", train=False)
 
     def predict_dataloader(self) -> DataLoader:
-        return self._loader(self.predict_split, train=False, metrics=False)
+        loader = self._loader(self.predict_split, train=False, metrics=False)
+        info = (self.manifest or {}).get("splits", {}).get(self.predict_split, {})
+        if self.explicit.get(self.predict_split) is None and info.get("samples", 1) == 0:
+            # Lightning would skip the predict loop, and its writers, without a word
+            rule = split_eligibility(self.manifest, self.predict_split)
+            hint = ""
+            if self.manifest.get("source", {}).get("kind") == "av2" and rule["rule"] == "moving":
+                hint = ("; the challenge's test scenarios have no future, so only `data av2 --targets focal` (or scored) "
+                        "gives them samples")
+            raise ValueError(f"TrajectoryDataModule: split {self.predict_split!r} of {self.root} has no samples "
+                             f"({info.get('scenes', '?')} scenes, target rule {rule['rule']!r}): nothing to predict{hint}")
+        return loader
 
     def on_after_batch_transfer(self, batch: Batch, dataloader_idx: int) -> Batch:
         return batch.to_float()

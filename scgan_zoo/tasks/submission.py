@@ -83,7 +83,8 @@ class AV2SubmissionWriter(BasePredictionWriter):
         origin, heading = prediction["origin_world"].numpy(), prediction["heading_world"].numpy()
         part: dict[str, Any] = {"scene_id": list(prediction["scene_id"]), "actor_id": list(prediction["actor_id"])}
         if self._mode(trainer) == "multi":  # joint modes need every track of the scenario: kept until the end
-            part["samples"] = _to_world(prediction["samples"].numpy(), origin, heading).astype(np.float32)
+            # (in the actor frame, float32 as predicted; the world frame's large coordinates come in float64 later)
+            part.update(samples=prediction["samples"].numpy(), origin=origin, heading=heading)
         else:
             part["modes"], part["probs"] = modes_in_world(prediction["samples"].numpy(), origin, heading, self.k,
                                                           self.method)
@@ -122,10 +123,11 @@ class AV2SubmissionWriter(BasePredictionWriter):
         return predictions
 
     def _tracks(self) -> dict[str, dict[str, np.ndarray]]:
-        """``{scenario: {track: world-frame samples [S, T, 2]}}`` of a multi-agent run."""
+        """``{scenario: {track: world-frame samples [S, T, 2] float64}}`` of a multi-agent run."""
         tracks: dict[str, dict[str, np.ndarray]] = {}
         for part in self._parts:
-            for sid, tid, samples in zip(part["scene_id"], part["actor_id"], part["samples"], strict=True):
+            world = _to_world(part["samples"], part["origin"], part["heading"])
+            for sid, tid, samples in zip(part["scene_id"], part["actor_id"], world, strict=True):
                 if tid in tracks.setdefault(sid, {}):
                     raise SubmissionError(f"AV2SubmissionWriter: scenario {sid}, track {tid} predicted twice")
                 tracks[sid][tid] = samples
@@ -136,8 +138,7 @@ class AV2SubmissionWriter(BasePredictionWriter):
         predictions: Submission = {}
         for sid, by_track in tracks.items():
             ids = list(by_track)
-            # modes of world coordinates: centred first, so that k-means in float64 works on metres, not on
-            # offsets of thousands of metres (the city frame)
+            # centred on the scenario first: the city frame's coordinates are thousands of metres
             stacked = np.stack([by_track[t] for t in ids]).astype(np.float64)  # [A, S, T, 2]
             centre = stacked[:, :, -1].mean(axis=(0, 1))
             modes, probs = joint_samples_to_modes(torch.as_tensor(stacked - centre)[None], self.k, method=self.method)

@@ -5,6 +5,7 @@ training filter, predict -> a submission of every scenario (single- and multi-ag
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -173,6 +174,25 @@ def test_multi_agent_submission_holds_every_scored_track_with_joint_modes(challe
     np.testing.assert_allclose(their_probs, probs)
     for tid, traj in tracks.items():
         np.testing.assert_allclose(their_tracks[tid], traj)
+
+
+def test_the_moving_rule_leaves_the_test_split_empty_and_the_writer_names_the_missing_scenario(challenge, tmp_path) -> None:
+    """What issue 25 found: ``--targets all`` has no sample of a test scenario (no future); no file is written."""
+    root = tmp_path / "all"
+    write_av2_dataset(challenge["tree"], root, Av2DatasetConfig(targets="all", scenes_per_shard=1, **TINY))
+    manifest = read_manifest(root)
+    assert manifest["splits"]["test"]["samples"] == 0 and split_eligibility(manifest, "test")["rule"] == "moving"
+    sid = challenge["plan"]["test"]
+    with pytest.raises(ValueError, match="split 'test' .* has no samples .*only `data av2 --targets focal`"):
+        _predict(root, "test", tmp_path / "none.parquet")  # Lightning would skip an empty loop silently
+    assert not (tmp_path / "none.parquet").exists()
+    # a split whose scenario has no sample is named by the writer (here: val's shard record lists one more)
+    record = root / "val" / "shard-000000.json"
+    data = json.loads(record.read_text())
+    record.write_text(json.dumps({**data, "scenes": [*data["scenes"], sid]}))
+    with pytest.raises(SubmissionError, match=f"1 scenarios of split 'val' of .* missing \\({sid}\\)"):
+        _predict(root, "val", tmp_path / "val.parquet", agents="multi")
+    assert not (tmp_path / "val.parquet").exists()
 
 
 def test_score_on_val_scores_every_scenario(challenge, tmp_path) -> None:
