@@ -32,7 +32,7 @@ def score_submission(path: str | os.PathLike, root: str | os.PathLike, ks: tuple
     in ``root``; ground-truth points that are not observed are left out.
 
     The submission must predict every scenario under ``root`` (or of ``scenarios``, ids); a missing one is an
-    error naming it, or with ``allow_missing`` a miss (av2's evaluation counts it so): ``miss_rate_<k>`` then
+    error naming it, or with ``allow_missing`` a miss: ``miss_rate_<k>`` then
     counts each missing scenario as one missed track, the other metrics are over the scored tracks.
     ``scenarios`` / ``scenarios_expected`` / ``scenarios_missing`` / ``tracks`` say what was scored."""
     sub = read_submission(path)
