@@ -14,11 +14,12 @@ each one uses is stated in its docstring.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from scgan_zoo.batch import Batch
 from scgan_zoo.geometry import RasterGeometry
@@ -44,6 +45,33 @@ def _check_traj(name: str, traj: torch.Tensor, batch: Batch, future_steps: int) 
     B = len(batch)
     if traj.dim() != 3 or traj.shape != (B, future_steps, 2):
         raise ValueError(f"{name}: traj must be [B={B}, T={future_steps}, 2], got {tuple(traj.shape)}")
+
+
+def _check_scored(name: str, traj: torch.Tensor, batch_size: int, future_steps: int) -> None:
+    """``traj`` must be ``[..., B, T, 2]`` for `score` (any leading dimensions)."""
+    if traj.dim() < 3 or tuple(traj.shape[-3:]) != (batch_size, future_steps, 2):
+        raise ValueError(f"{name}: traj must be [..., B={batch_size}, T={future_steps}, 2], got {tuple(traj.shape)}")
+
+
+def critic_scorer(critic: nn.Module, batch: Batch) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``traj [..., B, T, 2] -> scores [..., B]`` of ``critic`` on one batch.
+
+    A critic with ``condition(batch)`` and ``score(condition, traj)`` (the zoo's) computes what does not depend
+    on the trajectory once here, and scores any number of trajectory sets against it in one call; the scores
+    equal ``critic(batch, traj)`` for each set (the critics have no coupling between samples). Any other critic
+    is called once per set. Keep the scorer for the calls of one step only: the condition holds activations
+    (and their autograd graph) of the critic's current weights.
+    """
+    if hasattr(critic, "condition") and hasattr(critic, "score"):
+        cond = critic.condition(batch)
+        return lambda traj: critic.score(cond, traj)
+
+    def each(traj: torch.Tensor) -> torch.Tensor:
+        if traj.dim() == 3:
+            return critic(batch, traj)
+        return torch.stack([critic(batch, t) for t in traj.flatten(0, -4)]).reshape(traj.shape[:-2])
+
+    return each
 
 
 def _scene_raster(name: str, batch: Batch, channels: int, hw: tuple[int, int] | None) -> torch.Tensor:
@@ -169,14 +197,22 @@ class SceneCompliantCritic(nn.Module):
 
     def input_stack(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
         """The image the CNN sees before the states are fused: ``[B, in_chans, H, W]``; the trajectory's
-        points ``future_stride - 1, 2 future_stride - 1, ..., T - 1`` are rasterized."""
+        points ``future_stride - 1, 2 future_stride - 1, ..., T - 1`` are rasterized. (The ``dcgan`` encoder
+        never writes it: `condition`.)"""
+        raster = None
+        if self.use_scene:
+            raster = _scene_raster(type(self).__name__, batch, self.raster_channels, (self.geometry.height, self.geometry.width))
+        return self.input_stack_from(raster, traj)
+
+    def input_stack_from(self, raster: torch.Tensor | None, traj: torch.Tensor) -> torch.Tensor:
+        """`input_stack` from the scene raster ``[N, C, H, W]`` (None without ``use_scene``) and ``traj
+        [N, T, 2]``."""
         seen = traj[:, self.future_stride - 1 :: self.future_stride]
-        occ = self.rasterizer(seen) * self.occupancy_scale  # [B, T / future_stride, H, W]
+        occ = self.rasterizer(seen) * self.occupancy_scale  # [N, T / future_stride, H, W]
         if self.occupancy == "max":
             occ = occ.amax(dim=1, keepdim=True)
-        if not self.use_scene:
+        if raster is None:
             return occ
-        raster = _scene_raster(type(self).__name__, batch, self.raster_channels, (self.geometry.height, self.geometry.width))
         return torch.cat((raster.to(occ.dtype), occ), dim=1)
 
     def forward(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
@@ -184,16 +220,94 @@ class SceneCompliantCritic(nn.Module):
 
         Reads ``batch.history``, ``batch.history_valid`` and (``use_scene``) ``batch.raster``."""
         _check_traj(type(self).__name__, traj, batch, self.future_steps)
-        x = self.input_stack(batch, traj)
+        return self.score(self.condition(batch), traj)
+
+    def condition(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """The batch's part of the score, independent of the trajectory (`score` takes it; `critic_scorer`).
+
+        The first two convolutions of the ``dcgan`` encoder are linear in their stacked inputs, so each splits
+        into a sum over its input channels: ``stem(cat[scene, grids]) = conv_scene(scene) + conv_grids(grids)``
+        (+ bias) and ``body_0(cat[x, tiled states]) = conv_x(x) + conv_states(tiled states)``. The scene's and
+        the states' terms are computed here, once per batch: ``{"scene": [B | 1, C_stem, h, w],
+        "states": [B, C_body, h', w']}``, biases included. The ``mobilenet`` encoder keeps the stacked input:
+        ``{"raster": [B, C, H, W] (use_scene), "states": [B, state_channels]}``.
+        """
         history = batch.require("history", "history_valid", by=type(self).__name__)
-        states = self.state_embed(history_features(*history).to(x.dtype))
-        if self.stem is not None:
-            x = self.stem_norm(self.stem.forward_features(x))
-        x = torch.cat((x, states[:, :, None, None].expand(-1, -1, *x.shape[2:])), dim=1)
-        feats = self.body.forward_features(x)
+        states = self.state_embed(history_features(*history).to(self.state_embed.weight.dtype))
+        raster = None
+        if self.use_scene:
+            hw = (self.geometry.height, self.geometry.width)
+            raster = _scene_raster(type(self).__name__, batch, self.raster_channels, hw).to(states.dtype)
+        if self.stem is None:
+            return {"states": states} if raster is None else {"states": states, "raster": raster}
+        conv = self.stem.blocks[0]
+        if raster is None:
+            scene = conv.bias[None, :, None, None]
+        else:
+            scene = F.conv2d(raster, conv.weight[:, : self.raster_channels], conv.bias, conv.stride, conv.padding)
+        return {"scene": scene, "states": self._tiled_states_term(states)}
+
+    def _tiled_states_term(self, states: torch.Tensor) -> torch.Tensor:
+        """``body_0``'s output for the states tiled over the stem's map (+ its bias): ``[B, C_body, h', w']``.
+
+        A tiled state is constant over the map, so the convolution is ``sum_s states[b, s] * R[s]`` with ``R[s]``
+        the convolution of a map of ones by the kernel of state channel ``s`` (it differs from the kernel's sum
+        only where the padding cuts the window): one small convolution of one map instead of one per sample."""
+        conv = self.body.blocks[0]
+        base, S = self.stem_norm.num_channels, states.shape[1]
+        kernel = conv.weight[:, base:]  # [C_body, S, k, k]
+        ones = kernel.new_ones(1, 1, *self.stem.feature_map_size((self.geometry.height, self.geometry.width)))
+        r = F.conv2d(ones, kernel.reshape(-1, 1, *kernel.shape[2:]), None, conv.stride, conv.padding)
+        r = r.view(conv.out_channels, S, *r.shape[2:])
+        return torch.einsum("bs,csij->bcij", states, r) + conv.bias[None, :, None, None]
+
+    def _grid_term(self, traj: torch.Tensor) -> torch.Tensor:
+        """The stem convolution of the trajectory's occupancy grids (no bias): ``traj [..., T, 2]`` ->
+        ``[..., C_stem, h, w]``.
+
+        Per-step grids are rank one (`TrajectoryRasterizer.factors`: ``gx (x) gy``), and so is their zero
+        padding, so ``sum_{t,u,v} W[c, t, u, v] gx_pad[t, s i + u] gy_pad[t, s j + v]`` is two small contractions
+        over the windows of the 1D factors: ~``k / 4`` of the convolution's multiplications for a ``k x k``
+        kernel over T channels, and no ``[..., T, H, W]`` grid. The max-aggregated grid is not rank one: it is
+        rasterized and convolved."""
+        conv = self.stem.blocks[0]
+        weight = conv.weight[:, self.in_chans - (self.seen_steps if self.occupancy == "per_step" else 1) :]
+        seen = traj[..., self.future_stride - 1 :: self.future_stride, :]
+        if self.occupancy == "max":
+            occ = (self.rasterizer(seen) * self.occupancy_scale).amax(dim=-3, keepdim=True)
+            out = F.conv2d(occ.flatten(0, -4), weight, None, conv.stride, conv.padding)
+            return out.view(*occ.shape[:-3], *out.shape[1:])
+        (kh, kw), (sh, sw), (ph, pw) = conv.kernel_size, conv.stride, conv.padding
+        gx, gy = self.rasterizer.factors(seen)
+        gx = F.pad(gx, (ph, ph)).unfold(-1, kh, sh)  # [..., T, h, kh]: the windows of the padded rows
+        gy = F.pad(gy, (pw, pw)).unfold(-1, kw, sw)  # [..., T, w, kw]
+        a = torch.einsum("ctuv,...tjv->...ctuj", weight * self.occupancy_scale, gy)
+        return torch.einsum("...tiu,...ctuj->...cij", gx, a)
+
+    def score(self, cond: dict[str, torch.Tensor], traj: torch.Tensor) -> torch.Tensor:
+        """Scores ``[..., B]`` of ``traj [..., B, T, 2]`` against a batch's `condition`; each set of ``B``
+        trajectories gets ``forward``'s scores (to float rounding)."""
+        B = cond["states"].shape[0]
+        _check_scored(type(self).__name__, traj, B, self.future_steps)
+        lead = traj.shape[:-3]
+        if self.stem is None:
+            raster = cond.get("raster")
+            if raster is not None:
+                raster = raster.expand(*lead, *raster.shape).flatten(0, -4)
+            x = self.input_stack_from(raster, traj.flatten(0, -3))
+            states = cond["states"].expand(*lead, -1, -1).flatten(0, -2)
+            x = torch.cat((x, states[:, :, None, None].expand(-1, -1, *x.shape[2:])), dim=1)
+            feats = self.body.forward_features(x)
+        else:
+            x = (cond["scene"] + self._grid_term(traj)).flatten(0, -4)  # [N B, C_stem, h, w]
+            x = self.stem_norm(self.stem.blocks[1:](x))
+            conv = self.body.blocks[0]
+            x = F.conv2d(x, conv.weight[:, : self.stem_norm.num_channels], None, conv.stride, conv.padding)
+            x = (x.view(*lead, *cond["states"].shape[:2], *x.shape[2:]) + cond["states"]).flatten(0, -4)
+            feats = self.body.blocks[1:](x)
         if self.head_type == "pool":
             feats = feats.mean(dim=(2, 3))
-        return self.head(feats).reshape(-1)
+        return self.head(feats).reshape(*lead, B)
 
 
 class TrajectoryCritic(nn.Module):
@@ -288,29 +402,56 @@ class TrajectoryCritic(nn.Module):
             return self.scene_net(raster)
         return self.scene_head(self.scene_net.forward_features(raster))
 
+    def _past(self, batch: Batch, dtype: torch.dtype) -> torch.Tensor:
+        """The LSTM sequence's past part ``[B, S, state_dim + 2]``: scaled states (invalid zeroed), valid, 0."""
+        history, valid = batch.require("history", "history_valid", by=type(self).__name__)
+        hist, hvalid = scale_states(history.to(dtype)), valid.to(dtype)
+        return torch.cat((hist * hvalid[..., None], hvalid[..., None], torch.zeros_like(hvalid)[..., None]), dim=-1)
+
+    def _future(self, traj: torch.Tensor) -> torch.Tensor:
+        """The LSTM sequence's future part ``[..., T, state_dim + 2]``: scaled x, y, zero states, 1, 1."""
+        fut_state = torch.cat((traj / POSITION_SCALE, traj.new_zeros(*traj.shape[:-1], self.state_dim - 2)), dim=-1)
+        return torch.cat((fut_state, traj.new_ones(*traj.shape[:-1], 2)), dim=-1)
+
     def _sequence(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
         """Past + future as one sequence ``[B, S + T, state_dim + 2]`` for the LSTM."""
-        history, valid = batch.require("history", "history_valid", by=type(self).__name__)
-        hist, hvalid = scale_states(history.to(traj.dtype)), valid.to(traj.dtype)
-        B, T = traj.shape[:2]
-        past = torch.cat((hist * hvalid[..., None], hvalid[..., None], torch.zeros_like(hvalid)[..., None]), dim=-1)
-        fut_state = torch.cat((traj / POSITION_SCALE, traj.new_zeros(B, T, self.state_dim - 2)), dim=-1)
-        future = torch.cat((fut_state, traj.new_ones(B, T, 2)), dim=-1)
-        return torch.cat((past, future), dim=1)
+        return torch.cat((self._past(batch, traj.dtype), self._future(traj)), dim=1)
 
     def forward(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
         """Scores ``[B]`` of trajectories ``traj [B, T, 2]`` (actor frame, metres) given ``batch``.
 
         Reads ``batch.history``, ``batch.history_valid`` and, with a scene CNN, ``batch.raster``."""
         _check_traj(type(self).__name__, traj, batch, self.future_steps)
+        return self.score(self.condition(batch), traj)
+
+    def condition(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """The batch's part of the score, independent of the trajectory (`score` takes it; `critic_scorer`):
+        ``{"past": [B, S * D + S] (mlp) or [B, S, D + 2] (lstm), "scene": [B, scene_dim] (use_scene)}``, so the
+        scene CNN runs once per batch however many trajectory sets are scored."""
+        dtype = self.head[0].weight.dtype
         if self.trajectory_encoder == "mlp":
-            hist = history_features(*batch.require("history", "history_valid", by=type(self).__name__)).to(traj.dtype)
-            feats = self.encoder(torch.cat((hist, traj.flatten(1) / POSITION_SCALE), dim=1))
+            past = history_features(*batch.require("history", "history_valid", by=type(self).__name__)).to(dtype)
         else:
-            _, (feats, _) = self.encoder(self._sequence(batch, traj))
-        if self.scene_net is not None:
-            hw = (self.geometry.height, self.geometry.width) if self.scene_head is not None else None  # pooling: any size
-            raster = _scene_raster(type(self).__name__, batch, self.raster_channels, hw)
-            scene = self.scene_features(raster.to(traj.dtype))
-            feats = torch.cat((feats, scene), dim=1)
-        return self.head(feats).squeeze(1)
+            past = self._past(batch, dtype)
+        if self.scene_net is None:
+            return {"past": past}
+        hw = (self.geometry.height, self.geometry.width) if self.scene_head is not None else None  # pooling: any size
+        raster = _scene_raster(type(self).__name__, batch, self.raster_channels, hw)
+        return {"past": past, "scene": self.scene_features(raster.to(dtype))}
+
+    def score(self, cond: dict[str, torch.Tensor], traj: torch.Tensor) -> torch.Tensor:
+        """Scores ``[..., B]`` of ``traj [..., B, T, 2]`` against a batch's `condition` (each set of ``B``
+        trajectories gets ``forward``'s scores)."""
+        past = cond["past"]
+        B = past.shape[0]
+        _check_scored(type(self).__name__, traj, B, self.future_steps)
+        lead = traj.shape[:-3]
+        if self.trajectory_encoder == "mlp":
+            feats = self.encoder(torch.cat((past.expand(*lead, -1, -1), traj.flatten(-2) / POSITION_SCALE), dim=-1))
+        else:
+            seq = torch.cat((past.expand(*lead, *past.shape), self._future(traj)), dim=-2)
+            _, (feats, _) = self.encoder(seq.flatten(0, -3))
+            feats = feats.view(*lead, B, -1)
+        if "scene" in cond:
+            feats = torch.cat((feats, cond["scene"].expand(*lead, -1, -1)), dim=-1)
+        return self.head(feats).squeeze(-1)

@@ -71,6 +71,14 @@ class TrajectoryRasterizer(nn.Module):
 
     def forward(self, traj: torch.Tensor) -> torch.Tensor:
         """Rasterize ``traj [..., T, 2]`` (actor-frame x, y in metres) into ``[..., T, H, W]``."""
+        return _OuterProduct.apply(*self.factors(traj))
+
+    def factors(self, traj: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The separable factors of `forward`'s grids: ``(gx [..., T, H], gy [..., T, W])`` (1/m each) with
+        ``forward(traj)[..., t, h, w] == gx[..., t, h] * gy[..., t, w]``.
+
+        A linear map of the grids can be applied to the factors instead (the SC critic's first convolution
+        does so, `SceneCompliantCritic`), without writing the ``[..., T, H, W]`` grids."""
         if not isinstance(traj, torch.Tensor) or traj.ndim < 2 or traj.shape[-1] != 2:
             shape = tuple(traj.shape) if isinstance(traj, torch.Tensor) else type(traj).__name__
             raise ValueError(f"TrajectoryRasterizer: traj must be a tensor [..., T, 2], got {shape}")
@@ -78,9 +86,7 @@ class TrajectoryRasterizer(nn.Module):
             raise TypeError(f"TrajectoryRasterizer: traj must be floating point, got {traj.dtype}")
         # Cell axes in the input's dtype/device: x per row, y per column (the one pixel convention).
         x, y = self.geometry.cell_axes(dtype=traj.dtype, device=traj.device)
-        gx = self._gauss_1d(x - traj[..., 0:1])  # [..., T, H]
-        gy = self._gauss_1d(y - traj[..., 1:2])  # [..., T, W]
-        return _OuterProduct.apply(gx, gy)
+        return self._gauss_1d(x - traj[..., 0:1]), self._gauss_1d(y - traj[..., 1:2])
 
     def _gauss_1d(self, d: torch.Tensor) -> torch.Tensor:
         """Normalised 1D Gaussian ``exp(-d^2 / (2 sigma^2)) / (sqrt(2 pi) sigma)`` of offsets ``d``.

@@ -50,6 +50,7 @@ from torch import Tensor, nn
 from torch.optim import Optimizer
 
 from scgan_zoo.batch import Batch
+from scgan_zoo.models.critics import critic_scorer
 from scgan_zoo.tasks import losses
 from scgan_zoo.tasks.base import ForecastTask
 from scgan_zoo.tasks.lightning_compat import (
@@ -210,20 +211,12 @@ class TrajectoryGAN(ForecastTask):
     def critic_step(self, batch: Batch, optimizer: Any) -> Tensor:
         """Minimise ``E[D(fake)] - E[D(real)] + lambda * GP`` on one batch; returns the (detached) loss."""
         real, weight = self._real_futures(batch)
-        generator, critic = self._networks()
+        generator, _ = self._networks()
         with torch.no_grad():
             fake = generator(batch, num_samples=1)[:, 0]
         self.toggle_optimizer(optimizer)
         try:
-            wasserstein = self.critic_loss_fn(critic(batch, real), critic(batch, fake), weight)
-            lam = self.hparams.gradient_penalty_weight
-            if lam > 0:
-                penalty, grad_norm = self.gradient_penalty_fn(  # eager: double backward
-                    lambda traj: self.model.critic(batch, traj), real, fake, weight, return_norm=True
-                )
-            else:
-                penalty = grad_norm = torch.zeros_like(wasserstein)
-            loss = wasserstein + lam * penalty
+            loss, wasserstein, penalty, grad_norm = self.critic_losses(batch, real, fake, weight)
             self._check_finite("critic loss", loss)
             optimizer.zero_grad()
             self.manual_backward(loss)
@@ -243,19 +236,47 @@ class TrajectoryGAN(ForecastTask):
         self.log("train/critic_grad_norm", grad_norm.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         return loss.detach()
 
-    def generator_step(self, batch: Batch, optimizer: Any) -> Tensor:
-        """Minimise ``-E[D(fake)] (+ variety_loss_weight * variety loss)``; returns the (detached) loss."""
-        real, weight = self._real_futures(batch)
+    def critic_losses(self, batch: Batch, real: Tensor, fake: Tensor, weight: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(loss, adversarial term, gradient penalty, mean gradient norm)`` of a critic step on ``batch`` with
+        ground truth ``real`` and generated ``fake`` ``[B, T, 2]`` and adversarial weights ``[B]``.
+
+        The eager critic scores through `critic_scorer`: what depends only on the batch (the scene's and the
+        past states' terms of the critic's first layers, a scene CNN) is computed once for the real, the fake
+        and the interpolated trajectories. A compiled critic
+        (``compile_backend``) is called per set; the gradient penalty then runs the eager one (double
+        backward)."""
+        lam = self.hparams.gradient_penalty_weight
+        _, critic = self._networks()
+        if critic is self.model.critic:
+            score = critic_scorer(critic, batch)
+            real_scores, fake_scores = score(real), score(fake)  # one call on both sets measured no faster
+        else:
+            real_scores, fake_scores = critic(batch, real), critic(batch, fake)
+            score = lambda traj: self.model.critic(batch, traj)  # noqa: E731
+        wasserstein = self.critic_loss_fn(real_scores, fake_scores, weight)
+        if lam > 0:
+            penalty, grad_norm = self.gradient_penalty_fn(score, real, fake, weight, return_norm=True)
+        else:
+            penalty = grad_norm = torch.zeros_like(wasserstein)
+        return wasserstein + lam * penalty, wasserstein, penalty, grad_norm
+
+    def generator_losses(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor | None]:
+        """``(loss, adversarial term, variety loss or None)`` of a generator step on ``batch``."""
+        _, weight = self._real_futures(batch)
         use_variety = self.hparams.variety_loss_weight > 0
         generator, critic = self._networks()
+        samples = generator(batch, num_samples=self.hparams.variety_samples if use_variety else 1)
+        adversarial = self.generator_loss_fn(critic(batch, samples[:, 0]), weight)
+        if not use_variety:
+            return adversarial, adversarial, None
+        variety, _ = self.variety_loss_fn(samples, batch.future, batch.future_valid)
+        return adversarial + self.hparams.variety_loss_weight * variety, adversarial, variety
+
+    def generator_step(self, batch: Batch, optimizer: Any) -> Tensor:
+        """Minimise ``-E[D(fake)] (+ variety_loss_weight * variety loss)``; returns the (detached) loss."""
         self.toggle_optimizer(optimizer)
         try:
-            samples = generator(batch, num_samples=self.hparams.variety_samples if use_variety else 1)
-            adversarial = self.generator_loss_fn(critic(batch, samples[:, 0]), weight)
-            loss = adversarial
-            if use_variety:
-                variety, _ = self.variety_loss_fn(samples, batch.future, batch.future_valid)
-                loss = loss + self.hparams.variety_loss_weight * variety
+            loss, adversarial, variety = self.generator_losses(batch)
             self._check_finite("generator loss", loss)
             optimizer.zero_grad()
             self.manual_backward(loss)
@@ -266,10 +287,10 @@ class TrajectoryGAN(ForecastTask):
         finally:
             self.untoggle_optimizer(optimizer)
         self.generator_steps += 1
-        B = real.shape[0]
+        B = len(batch)
         self.log("train/generator_loss", loss.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         self.log("train/generator_adversarial", adversarial.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
-        if use_variety:
+        if variety is not None:
             self.log("train/variety_loss", variety.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         return loss.detach()
 

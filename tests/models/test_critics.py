@@ -11,8 +11,8 @@ from torch import nn
 
 from scgan_zoo.batch import Batch
 from scgan_zoo.geometry import RasterGeometry
-from scgan_zoo.models.backbones import DCGANEncoder, receptive_field
-from scgan_zoo.models.critics import SceneCompliantCritic, TrajectoryCritic
+from scgan_zoo.models.backbones import DCGANEncoder, history_features, receptive_field
+from scgan_zoo.models.critics import SceneCompliantCritic, TrajectoryCritic, critic_scorer
 from scgan_zoo.models.layers import PlainLSTM
 from scgan_zoo.schema import FUTURE_STEPS
 from tests.conftest import TINY_RASTER
@@ -324,3 +324,88 @@ def test_full_map_head_relates_far_apart_pixels(make_batch) -> None:
     raster = batch.raster.clone().requires_grad_(True)
     critic(replace(batch, raster=raster), batch.future).sum().backward()
     assert (raster.grad[0].abs().sum(dim=0) > 0).float().mean() > 0.9
+
+
+# ------------------------------------------------------------------ condition / score against the stacked input
+def stacked_reference(critic: nn.Module, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
+    """The critics' scores as they were computed before `condition` / `score`: the SC critic convolves the
+    stacked scene + occupancy grids (`input_stack`) and the tiled states; the baseline critic runs its scene CNN
+    on every call. An independent reference for the factored path."""
+    history = batch.require("history", "history_valid", by="reference")
+    if isinstance(critic, SceneCompliantCritic):
+        x = critic.input_stack(batch, traj)
+        states = critic.state_embed(history_features(*history).to(x.dtype))
+        if critic.stem is not None:
+            x = critic.stem_norm(critic.stem.forward_features(x))
+        x = torch.cat((x, states[:, :, None, None].expand(-1, -1, *x.shape[2:])), dim=1)
+        feats = critic.body.forward_features(x)
+        if critic.head_type == "pool":
+            feats = feats.mean(dim=(2, 3))
+        return critic.head(feats).reshape(-1)
+    if critic.trajectory_encoder == "mlp":
+        feats = critic.encoder(torch.cat((history_features(*history).to(traj.dtype), traj.flatten(1) / 10.0), dim=1))
+    else:
+        _, (feats, _) = critic.encoder(critic._sequence(batch, traj))
+    if critic.scene_net is not None:
+        feats = torch.cat((feats, critic.scene_features(batch.raster.to(traj.dtype))), dim=1)
+    return critic.head(feats).squeeze(1)
+
+
+def _gp_grads(critic: nn.Module, score, traj: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """Score sum, its gradient w.r.t. ``traj`` (create_graph) and the parameter gradients of a WGAN-GP-like
+    loss ``sum(score) + sum(|grad|^2)`` (first order + double backward)."""
+    traj = traj.detach().requires_grad_(True)
+    s = score(traj)
+    (g,) = torch.autograd.grad(s.sum(), traj, create_graph=True)
+    loss = s.sum() + g.square().sum()
+    params = [p for p in critic.parameters() if p.requires_grad]
+    return g, list(torch.autograd.grad(loss, params, allow_unused=True, materialize_grads=True))
+
+
+# float64: the factored path only reorders sums, so it agrees to ~1e-12; float32: to its rounding.
+TOLERANCES = {torch.float64: dict(rtol=1e-9, atol=1e-11), torch.float32: dict(rtol=1e-4, atol=1e-5)}
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32], ids=["float64", "float32"])
+@pytest.mark.parametrize("name", [*CRITICS, "sc_stride2_pool"])
+def test_condition_score_equals_stacked_input_path(make_batch, name: str, dtype: torch.dtype) -> None:
+    torch.manual_seed(0)
+    critic = (sc_critic(future_stride=2, head="pool") if name == "sc_stride2_pool" else CRITICS[name]()).to(dtype)
+    batch = make_batch(batch_size=3).apply(lambda t: t.to(dtype) if t.is_floating_point() else t)
+    traj = batch.future + torch.randn(batch.future.shape, generator=torch.Generator().manual_seed(1), dtype=dtype)
+    tol = TOLERANCES[dtype]
+    ref = stacked_reference(critic, batch, traj)
+    torch.testing.assert_close(critic(batch, traj), ref, **tol)
+    # several trajectory sets against one condition, as the training step scores real / fake / interpolates
+    score = critic_scorer(critic, batch)
+    sets = torch.stack((traj, 0.5 * traj, traj + 3.0))
+    torch.testing.assert_close(score(sets), torch.stack([stacked_reference(critic, batch, t) for t in sets]), **tol)
+    # gradients: w.r.t. the trajectory, and the parameters' through the double backward
+    g, pg = _gp_grads(critic, score, traj)
+    g_ref, pg_ref = _gp_grads(critic, lambda t: stacked_reference(critic, batch, t), traj)
+    torch.testing.assert_close(g, g_ref, **tol)
+    for a, b in zip(pg, pg_ref, strict=True):
+        torch.testing.assert_close(a, b, **tol)
+
+
+def test_scorer_of_a_critic_without_condition_calls_it_per_set(make_batch) -> None:
+    batch = make_batch(batch_size=2)
+
+    class Plain(nn.Module):
+        calls = 0
+
+        def forward(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
+            Plain.calls += 1
+            return traj.square().sum(dim=(1, 2))
+
+    sets = torch.randn(2, 3, 2, FUTURE_STEPS, 2)
+    out = critic_scorer(Plain(), batch)(sets)
+    assert Plain.calls == 6 and out.shape == (2, 3, 2)
+    torch.testing.assert_close(out, sets.square().sum(dim=(-2, -1)))
+
+
+def test_score_refuses_a_trajectory_of_another_batch_size(make_batch) -> None:
+    critic = sc_critic()
+    cond = critic.condition(make_batch(batch_size=3))
+    with pytest.raises(ValueError, match=r"\[\.\.\., B=3, T=8, 2\]"):
+        critic.score(cond, torch.zeros(2, FUTURE_STEPS, 2))

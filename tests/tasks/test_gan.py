@@ -412,3 +412,36 @@ def test_lightning_cli_config_is_stored_and_reloaded(tmp_path: Path) -> None:
     assert loaded.hparams.n_critic == 2 and loaded.generator_steps == 1
     assert all(torch.equal(a, b) for a, b in zip(cli.model.state_dict().values(), loaded.state_dict().values(), strict=True))
     assert loaded.configure_optimizers()[0].defaults["lr"] == 1e-3
+
+
+@pytest.mark.parametrize("name,kwargs", [("scgan", TINY_SCGAN), ("gan_concat_scene", TINY_BASELINE)])
+def test_critic_losses_equal_the_stacked_input_path(make_batch, name: str, kwargs: dict) -> None:
+    """The critic step's loss, penalty and parameter gradients (first order + the penalty's double backward)
+    through `critic_scorer` equal those of the per-call critic as it was (`stacked_reference`), in float32."""
+    from scgan_zoo.tasks import losses
+    from tests.models.test_critics import stacked_reference
+
+    torch.manual_seed(0)
+    task = TrajectoryGAN(model=name, model_kwargs=kwargs)
+    batch = make_batch(batch_size=4)
+    real, weight = task._real_futures(batch)
+    fake = real + torch.randn(real.shape, generator=torch.Generator().manual_seed(1))
+    critic = task.model.critic
+    params = list(critic.parameters())
+    with torch.random.fork_rng():
+        torch.manual_seed(2)  # the penalty's interpolation factors
+        loss, wasserstein, penalty, norm = task.critic_losses(batch, real, fake, weight)
+    new_grads = torch.autograd.grad(loss, params)
+    with torch.random.fork_rng():
+        torch.manual_seed(2)
+        ref = lambda t: stacked_reference(critic, batch, t)  # noqa: E731
+        ref_w = losses.critic_loss(ref(real), ref(fake), weight)
+        ref_gp, ref_norm = losses.gradient_penalty(ref, real, fake, weight, return_norm=True)
+    ref_loss = ref_w + task.hparams.gradient_penalty_weight * ref_gp
+    ref_grads = torch.autograd.grad(ref_loss, params)
+    tol = dict(rtol=1e-4, atol=1e-5)
+    for a, b in ((loss, ref_loss), (wasserstein, ref_w), (penalty, ref_gp), (norm, ref_norm)):
+        torch.testing.assert_close(a, b, **tol)
+    assert penalty > 0
+    for a, b in zip(new_grads, ref_grads, strict=True):
+        torch.testing.assert_close(a, b, **tol)
