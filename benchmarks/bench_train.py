@@ -19,6 +19,27 @@ builds it. ``--modes`` chooses where the batches come from, each timed in the sa
 Fetching the batches (reading, decoding, collating, float conversion) is inside the timed loop. The first
 ``--warmup`` generator steps are not timed.
 
+``--cpu-networks`` times the 2000-step tables' CPU size instead: ``configs/models/scgan.yaml`` (or ``--config``)
+with `benchmarks.paper_tables.CPU_NETWORKS` and the tables' 64 x 64 raster at 1 m/px (origin (10, 32)), batch 32.
+
+After the timing, one more generator step of the first ``--modes`` entry runs under the torch profiler
+(``--no-profile``: not): ``profile.ms_per_generator_step`` charges its time to the parts of the step
+(`benchmarks.profile_parts`): ``data``, ``generator`` (the critic steps' fakes), ``critic_condition`` (the batch's
+part of the critic, once per critic step), ``critic_real`` / ``critic_fake`` / ``critic_interpolates`` (the
+critic's calls of a critic step; ``.backward``: their backward, the interpolates' input gradient included),
+``gradient_penalty`` (the penalty's own operations) and ``gradient_penalty.backward`` (its double backward),
+``rasterizer`` (the trajectory rasterizer with the occupancy grids' convolution, nested in the critic calls),
+``generator_step`` / ``critic_for_generator`` (the generator step's generator and critic) and their backward,
+``optimizer``; ``profile.shares`` are the fractions. ``profile.counted_gflop_per_generator_step`` sums the
+profiler's FLOP estimates of the convolutions and matrix products (forward, and the double backward's, which run
+as such; `profile_parts.FLOP_OPS`), ``profile.achieved_gflop_per_s`` divides them by the (unprofiled) timed
+``seconds_per_generator_step``. Fewer counted FLOPs for the same losses is a saving, so compare checkouts by
+samples/s, not FLOP/s.
+
+The step is the task's own (`TrajectoryGAN.critic_losses`, `TrajectoryGAN.generator_losses`); as before this
+benchmark's first version, it does not toggle the networks' ``requires_grad`` (the generator step also computes
+the critic's weight gradients, which the optimizer's ``zero_grad`` drops).
+
 ``--variants`` times the same work in float32 (``fp32``), under bfloat16 autocast (``bf16``, as
 ``--trainer.precision bf16-mixed``), with the generator and critic scores compiled (``compiled``:
 ``TrajectoryGAN(compile_backend="inductor")``; the gradient penalty stays eager) and both
@@ -30,16 +51,24 @@ Fetching the batches (reading, decoding, collating, float conversion) is inside 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import torch
 
-from benchmarks.common import REPO, environment
+from benchmarks.common import REPO, environment, yaml_value
+from benchmarks.profile_parts import attribute, flops, part, top_ops
 from scgan_zoo.batch import Batch, DrivableRegions
 from scgan_zoo.cli import cli_main
 from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
+
+CPU_RASTER = dict(height=64, width=64, resolution=1.0, origin=[10.0, 32.0])
+"""The 2000-step tables' raster (``paper_tables --raster 64 64 1.0 10 32``)."""
+CPU_BATCH = 32
 
 # variant -> (bfloat16 autocast, compile backend)
 VARIANTS = {"fp32": (False, None), "bf16": (True, None), "compiled": (False, "inductor"), "bf16_compiled": (True, "inductor")}
@@ -86,9 +115,95 @@ def batches(mode: str, args: argparse.Namespace, dm_hparams: dict, batch_size: i
             yield b.to(device).to_float()
 
 
+def cpu_network_args(args: argparse.Namespace) -> list[str]:
+    """The command-line overrides of ``--cpu-networks`` (none without it)."""
+    if not args.cpu_networks:
+        return []
+    from benchmarks.paper_tables import CPU_NETWORKS, MODEL_PREFIX, load_config
+
+    model_cls = load_config(args.config)["model"]["init_args"]["model"]["class_path"].rsplit(".", 1)[1]
+    if model_cls not in ("SCGAN", "BaselineGAN"):
+        raise SystemExit(f"--cpu-networks: {args.config} is a {model_cls}, not a GAN with a raster (SCGAN, BaselineGAN)")
+    overrides = {**CPU_NETWORKS[model_cls], **CPU_RASTER}
+    return [a for k, v in overrides.items() for a in (MODEL_PREFIX + k, yaml_value(v))]
+
+
+@contextlib.contextmanager
+def labelled_critic(task: Any) -> Iterator[None]:
+    """Label the critic's parts for the profile (see the module docstring): the calls of `critic_scorer` in
+    their order (the batch's condition, real, fake, interpolates), the gradient penalty, the rasterizer and the
+    critic's own calls (the generator step's). Patches instance attributes and the task module's scorer; undone
+    on exit."""
+    from scgan_zoo.tasks import gan
+
+    critic, scorer, penalty = task.model.critic, gan.critic_scorer, task.gradient_penalty_fn
+    patched: list[tuple[Any, str]] = []
+
+    def wrap(obj: Any, name: str, label: str) -> None:
+        fn = getattr(obj, name)
+
+        def labelled(*a: Any, **k: Any) -> Any:
+            with part(label):
+                return fn(*a, **k)
+
+        setattr(obj, name, labelled)
+        patched.append((obj, name))
+
+    def labelled_scorer(c: Any, batch: Any) -> Any:
+        with part("critic_condition"):
+            score = scorer(c, batch)
+        names = iter(("critic_real", "critic_fake", "critic_interpolates"))
+
+        def call(traj: torch.Tensor) -> torch.Tensor:
+            with part(next(names, "critic_other")):
+                return score(traj)
+
+        return call
+
+    wrap(critic, "forward", "critic_for_generator")
+    wrap(task, "gradient_penalty_fn", "gradient_penalty")
+    if hasattr(critic, "_grid_term"):
+        wrap(critic, "_grid_term", "rasterizer")
+    elif hasattr(critic, "rasterizer"):
+        wrap(critic.rasterizer, "forward", "rasterizer")
+    gan.critic_scorer = labelled_scorer
+    try:
+        yield
+    finally:
+        gan.critic_scorer = scorer
+        for obj, name in patched:
+            delattr(obj, name)
+        task.gradient_penalty_fn = penalty
+
+
+def profile_step(task: Any, generator_cycle: Callable[[], None], seconds_per_step: float) -> dict:
+    """One generator step under the torch profiler (with FLOP estimates): its parts, their shares, the counted
+    GFLOP and the FLOP rate at the unprofiled ``seconds_per_step``."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with labelled_critic(task), profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
+        generator_cycle()
+    events = prof.events()
+    ms = attribute(events)
+    total = sum(ms.values()) or 1.0
+    gflop = flops(events) / 1e9
+    return {
+        "ms_per_generator_step": ms,
+        "shares": {k: round(v / total, 4) for k, v in ms.items()},
+        "profiled_seconds": round(total / 1e3, 4),
+        "counted_gflop_per_generator_step": round(gflop, 4),
+        "achieved_gflop_per_s": round(gflop / seconds_per_step, 3),
+        "top_ops_self_ms": top_ops(prof.key_averages()),
+    }
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", type=Path, default=REPO / "configs" / "quickstart.yaml")
+    p.add_argument("--config", type=Path, default=None,
+                   help="default: configs/quickstart.yaml (with --cpu-networks: configs/models/scgan.yaml)")
+    p.add_argument("--cpu-networks", action="store_true",
+                   help="the tables' CPU networks (paper_tables.CPU_NETWORKS), 64 x 64 raster, batch 32")
+    p.add_argument("--no-profile", action="store_true", help="skip the profiled step")
     p.add_argument("--device", default="cpu")
     p.add_argument("--batch-size", type=int, default=None, help="default: the config's")
     p.add_argument("--steps", type=int, default=5, help="timed generator steps")
@@ -102,11 +217,13 @@ def main(argv: list[str] | None = None) -> dict:
     if any(m != "random" for m in args.modes) and args.data is None:
         p.error("--modes other than random need --data")
 
-    cli = cli_main(["--config", str(args.config), "--trainer.logger", "false"], run=False)
+    if args.config is None:
+        args.config = REPO / "configs" / ("models/scgan.yaml" if args.cpu_networks else "quickstart.yaml")
+    cli = cli_main(["--config", str(args.config), "--trainer.logger", "false", *cpu_network_args(args)], run=False)
     task, dm = cli.model, cli.datamodule
     geom = getattr(task.model, "geometry", None)
     height, width = (geom.height, geom.width) if geom is not None else (300, 300)
-    batch_size = args.batch_size or dm.batch_size
+    batch_size = args.batch_size or (CPU_BATCH if args.cpu_networks else dm.batch_size)
     device = torch.device(args.device)
     task.to(device).train()
     gen_opt, critic_opt = task.configure_optimizers()
@@ -118,29 +235,30 @@ def main(argv: list[str] | None = None) -> dict:
             torch.cuda.synchronize()
 
     def generator_cycle() -> None:
-        # The same work as TrajectoryGAN.training_step over n_critic batches, without the Trainer.
+        # The work of TrajectoryGAN.training_step over n_critic batches (the task's loss methods), without the Trainer.
         for _ in range(n_critic):
-            batch = next(source)
+            with part("data"):
+                batch = next(source)
             real, weight = task._real_futures(batch)
-            generator, critic = task._networks()
+            generator, _ = task._networks()
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-                with torch.no_grad():
+                with part("generator"), torch.no_grad():
                     fake = generator(batch, num_samples=1)[:, 0]
-                w = task.critic_loss_fn(critic(batch, real), critic(batch, fake), weight)
-                gp = task.gradient_penalty_fn(lambda tr, b=batch: task.model.critic(b, tr), real, fake, weight)
-                critic_loss = w + task.hparams.gradient_penalty_weight * gp
+                with part("critic_losses"):
+                    critic_loss = task.critic_losses(batch, real, fake, weight)[0]
             critic_opt.zero_grad()
-            critic_loss.backward()
-            critic_opt.step()
-        k = task.hparams.variety_samples if task.hparams.variety_loss_weight > 0 else 1
+            with part("critic_backward"):
+                critic_loss.backward()
+            with part("optimizer"):
+                critic_opt.step()
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-            samples = generator(batch, num_samples=k)
-            loss = task.generator_loss_fn(critic(batch, samples[:, 0]), weight)
-            if task.hparams.variety_loss_weight > 0:
-                loss = loss + task.hparams.variety_loss_weight * task.variety_loss_fn(samples, real, batch.future_valid)[0]
+            with part("generator_step"):
+                loss = task.generator_losses(batch)[0]
         gen_opt.zero_grad()
-        loss.backward()
-        gen_opt.step()
+        with part("generator_backward"):
+            loss.backward()
+        with part("optimizer"):
+            gen_opt.step()
 
     def timed() -> dict:
         for _ in range(args.warmup):
@@ -172,8 +290,15 @@ def main(argv: list[str] | None = None) -> dict:
         task.__dict__.pop("_compiled_networks", None)
         source = batches(args.modes[0], args, dict(dm.hparams), batch_size, height, width, device)
         variants[variant] = timed()
+    profiled = None
+    if not args.no_profile:
+        bf16, task.hparams.compile_backend = False, None
+        task.__dict__.pop("_compiled_networks", None)
+        source = batches(args.modes[0], args, dict(dm.hparams), batch_size, height, width, device)
+        profiled = profile_step(task, generator_cycle, timings[args.modes[0]]["seconds_per_generator_step"])
     result = {
         "benchmark": "train",
+        "cpu_networks": args.cpu_networks,
         "config": str(args.config.relative_to(REPO) if args.config.is_relative_to(REPO) else args.config),
         "device": str(device) if device.type != "cuda" else torch.cuda.get_device_name(device),
         "environment": environment(),
@@ -186,6 +311,7 @@ def main(argv: list[str] | None = None) -> dict:
         "num_workers": args.num_workers,
         "modes": timings,
         "variants": variants,
+        "profile": profiled,
         **timings[args.modes[0]],
     }
     print(json.dumps(result, indent=2))
