@@ -17,7 +17,7 @@ the optimisation cost alone). Configurations:
 generator step of each checkout and configuration runs under the torch profiler (``profile``): the harness
 (`profile_child`, in this file, run with the checkout's ``PYTHONPATH``) wraps that checkout's own
 ``bench_train`` timed loop (its first ``time.perf_counter`` call starts the profiler, the second stops it) and
-labels parts every revision has: ``generator`` and ``critic`` (their modules' calls; a critic's ``condition`` and
+labels parts every revision has (the rest of the step is ``other``): ``generator`` and ``critic`` (their modules' calls; a critic's ``condition`` and
 ``score`` too), ``gradient_penalty`` (``torch.autograd.grad``: the penalty's input gradient) and ``optimizer``;
 each part's ``.backward`` is its autograd nodes' time (`benchmarks.profile_parts`; the gradient penalty's is its
 double backward). The JSON also holds the operations with the most self time. Writes atomically; prints the
@@ -105,6 +105,7 @@ def _load_profile_parts() -> Any:
 def profile_child(bench_argv: list[str]) -> dict[str, Any]:
     """Profile one timed generator step of the ``bench_train`` on ``PYTHONPATH`` (see the module docstring)."""
     import torch
+    from torch.optim.optimizer import register_optimizer_step_post_hook, register_optimizer_step_pre_hook
     from torch.profiler import ProfilerActivity, profile
 
     import benchmarks.bench_train as bench
@@ -142,8 +143,8 @@ def profile_child(bench_argv: list[str]) -> dict[str, Any]:
 
     hooks = [torch.nn.modules.module.register_module_forward_pre_hook(pre),
              torch.nn.modules.module.register_module_forward_hook(post),
-             torch.optim.optimizer.register_optimizer_step_pre_hook(lambda *a: enter("optimizer")),
-             torch.optim.optimizer.register_optimizer_step_post_hook(lambda *a: leave())]
+             register_optimizer_step_pre_hook(lambda *a: enter("optimizer")),
+             register_optimizer_step_post_hook(lambda *a: leave())]
     for cls in critic_classes:
         for name in ("condition", "score"):
             if name in vars(cls):
@@ -164,7 +165,9 @@ def profile_child(bench_argv: list[str]) -> dict[str, Any]:
             if state["calls"] == 1:
                 state["prof"] = profile(activities=[ProfilerActivity.CPU], with_flops=True)
                 state["prof"].__enter__()
+                enter("other")  # the step's time outside the labelled parts (data, losses, zero_grad)
             elif state["calls"] == 2:
+                leave()
                 state["prof"].__exit__(None, None, None)
             return real_time.perf_counter()
 

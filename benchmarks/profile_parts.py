@@ -48,8 +48,9 @@ def _innermost(ranges: list[tuple[float, float, str]], t: float) -> str | None:
 
 
 def attribute(events: Any, unlabelled: str = "other") -> dict[str, float]:
-    """Milliseconds per part (see the module docstring) of a profile's ``events()``; time in no part is
-    ``unlabelled``. The values sum to the labelled ranges' total plus the backward run outside them."""
+    """Milliseconds per part (see the module docstring) of a profile's ``events()``. The values sum to the
+    labelled ranges' total plus the backward run outside them (charged to its nodes' parts, or to
+    ``<unlabelled>.backward``); forward work outside every range is not counted, so wrap the whole step in one."""
     events = list(events)
     ranges = [(e.time_range.start, e.time_range.end, e.name[len(PREFIX):]) for e in events if e.name.startswith(PREFIX)]
     # sequence number -> the part whose forward operation created that autograd node (the outermost op of a number)

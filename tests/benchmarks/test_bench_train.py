@@ -1,0 +1,42 @@
+"""`benchmarks.bench_train`: the profiled step's parts and FLOP count, on a tiny SC-GAN."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from benchmarks import bench_train
+from benchmarks.common import REPO
+
+TINY = dict(noise_dim=4, backbone="mobilenetv3_small_050", generator_history_hidden=[16], generator_decoder_hidden=[32],
+            critic_base_channels=4, critic_num_blocks=3, critic_state_channels=4)
+
+
+def test_profiled_step_has_every_part_of_the_critic_and_generator_steps(tmp_path: Path) -> None:
+    cfg = yaml.safe_load((REPO / "configs" / "quickstart.yaml").read_text())
+    cfg["model"]["init_args"]["model"]["init_args"].update(TINY)
+    cfg["model"]["init_args"]["n_critic"] = 2
+    cfg["data"]["synthetic"].update(raster_height=32, raster_width=32, raster_resolution=2.0, raster_origin=[6, 16])
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    out = bench_train.main(["--config", str(path), "--steps", "1", "--warmup", "1", "--batch-size", "4"])
+    assert out["raster"] == [32, 32] and out["training_samples_per_s"] > 0
+    prof = out["profile"]
+    ms = prof["ms_per_generator_step"]
+    for name in ("data", "generator", "critic_condition", "critic_real", "critic_fake", "critic_interpolates",
+                 "critic_real.backward", "critic_interpolates.backward", "gradient_penalty.backward", "rasterizer",
+                 "generator_step", "critic_for_generator", "generator_step.backward", "optimizer"):
+        assert ms.get(name, 0) > 0, name
+    assert abs(sum(prof["shares"].values()) - 1) < 2e-3
+    assert prof["counted_gflop_per_generator_step"] > 0 and prof["achieved_gflop_per_s"] > 0
+
+
+def test_cpu_networks_overrides_are_the_tables_networks_and_raster() -> None:
+    from benchmarks.paper_tables import CPU_NETWORKS, MODEL_PREFIX
+
+    args = bench_train.cpu_network_args(
+        type("A", (), {"cpu_networks": True, "config": REPO / "configs" / "models" / "scgan.yaml"})())
+    pairs = dict(zip(args[::2], args[1::2], strict=True))
+    for k, v in {**CPU_NETWORKS["SCGAN"], **bench_train.CPU_RASTER}.items():
+        assert yaml.safe_load(pairs[MODEL_PREFIX + k]) == v
