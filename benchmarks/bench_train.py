@@ -30,7 +30,7 @@ critic's calls of a critic step; ``.backward``: their backward, the interpolates
 ``gradient_penalty`` (the penalty's own operations) and ``gradient_penalty.backward`` (its double backward),
 ``rasterizer`` (the trajectory rasterizer with the occupancy grids' convolution, nested in the critic calls),
 ``generator_step`` / ``critic_for_generator`` (the generator step's generator and critic) and their backward,
-``optimizer``; ``profile.shares`` are the fractions. ``profile.counted_gflop_per_generator_step`` sums the
+``optimizer``, and ``other`` (the rest); ``profile.shares`` are the fractions. ``profile.counted_gflop_per_generator_step`` sums the
 profiler's FLOP estimates of the convolutions and matrix products (forward, and the double backward's, which run
 as such; `profile_parts.FLOP_OPS`), ``profile.achieved_gflop_per_s`` divides them by the (unprofiled) timed
 ``seconds_per_generator_step``. Fewer counted FLOPs for the same losses is a saving, so compare checkouts by
@@ -181,8 +181,8 @@ def profile_step(task: Any, generator_cycle: Callable[[], None], seconds_per_ste
     GFLOP and the FLOP rate at the unprofiled ``seconds_per_step``."""
     from torch.profiler import ProfilerActivity, profile
 
-    with labelled_critic(task), profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
-        generator_cycle()
+    with labelled_critic(task), profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof, part("other"):
+        generator_cycle()  # "other": the step outside the labelled parts (ground truth, loss sums, zero_grad)
     events = prof.events()
     ms = attribute(events)
     total = sum(ms.values()) or 1.0

@@ -9,6 +9,10 @@ each one uses is stated in its docstring.
   stacked with the scene raster, the past states are fused in 2D, and a CNN scores the stack.
 * `TrajectoryCritic` (baselines): the past states and the trajectory encoded by an MLP or an LSTM,
   optionally concatenated with a CNN feature vector of the scene raster.
+
+Both split a call into ``condition(batch)`` (what does not depend on the trajectory) and ``score(condition,
+traj)``, so a training step computes the batch's part once for its real, fake and interpolated trajectories
+(`critic_scorer`); ``forward`` is the two in one and gives the same scores to float rounding.
 """
 
 from __future__ import annotations
