@@ -20,7 +20,7 @@ def test_profiled_step_has_every_part_of_the_critic_and_generator_steps(tmp_path
     cfg["data"]["synthetic"].update(raster_height=32, raster_width=32, raster_resolution=2.0, raster_origin=[6, 16])
     path = tmp_path / "tiny.yaml"
     path.write_text(yaml.safe_dump(cfg))
-    out = bench_train.main(["--config", str(path), "--steps", "1", "--warmup", "1", "--batch-size", "4"])
+    out = bench_train.main(["--config", str(path), "--steps", "1", "--warmup", "0", "--batch-size", "4"])
     assert out["raster"] == [32, 32] and out["training_samples_per_s"] > 0
     prof = out["profile"]
     ms = prof["ms_per_generator_step"]
