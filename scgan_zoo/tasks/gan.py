@@ -242,9 +242,8 @@ class TrajectoryGAN(ForecastTask):
 
         The eager critic scores through `critic_scorer`: what depends only on the batch (the scene's and the
         past states' terms of the critic's first layers, a scene CNN) is computed once for the real, the fake
-        and the interpolated trajectories. A compiled critic
-        (``compile_backend``) is called per set; the gradient penalty then runs the eager one (double
-        backward)."""
+        and the interpolated trajectories. A compiled critic (``compile_backend``) is called per set; the
+        gradient penalty then runs the eager one (double backward)."""
         lam = self.hparams.gradient_penalty_weight
         _, critic = self._networks()
         if critic is self.model.critic:
