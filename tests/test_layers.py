@@ -31,6 +31,7 @@ INNER_ORDER: dict[str, list[set[str]]] = {
         {"windows", "stream"},  # crowd samples (over samples); shards -> Batch (over codec)
         {"writer"},  # shards on one executor interface
         {"build"},  # one dataset builder per source
+        {"prepare"},  # the synthetic dataset a root should hold: reuse, resume or regenerate
         {"datamodule"},  # Lightning
         {"__init__"},
     ],

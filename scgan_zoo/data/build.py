@@ -20,6 +20,7 @@ from scgan_zoo.schema import (
 )
 
 if TYPE_CHECKING:
+    from scgan_zoo.sources.synthetic import SyntheticWorldConfig
     from scgan_zoo.sources.synthetic.oracle import OracleConfig
 
 
@@ -127,6 +128,30 @@ class SynthDatasetConfig(SampleLayout):
             return None
         return OracleConfig(futures=self.oracle_futures, candidates=self.oracle_candidates)
 
+    def world_config(self) -> SyntheticWorldConfig:
+        """The `SyntheticWorldConfig` of ``world`` (the defaults where it says nothing); a ValueError names an
+        unknown field."""
+        from dataclasses import fields as dataclass_fields
+
+        from scgan_zoo.sources.synthetic import SyntheticWorldConfig
+
+        unknown = sorted(set(self.world) - {f.name for f in dataclass_fields(SyntheticWorldConfig)})
+        if unknown:
+            raise ValueError(f"SynthDatasetConfig.world: unknown SyntheticWorldConfig field(s) {unknown}")
+        return SyntheticWorldConfig(**self.world)
+
+    def source_info(self) -> dict[str, Any]:
+        """What the manifest's ``source`` records of this dataset: the seeds, splits, world overrides
+        (``world``), the whole resolved world config (``world_config``), the world version
+        (``world_version``, `scgan_zoo.sources.synthetic.WORLD_VERSION`) and the oracle."""
+        from scgan_zoo.sources.synthetic import WORLD_VERSION
+
+        oracle = self.oracle()
+        return {"kind": "synthetic", "scenes": self.scenes, "seed": self.seed, "world": dict(self.world),
+                "world_config": self.world_config().to_dict(), "world_version": WORLD_VERSION,
+                "val_fraction": self.val_fraction, "test_fraction": self.test_fraction,
+                "oracle": None if oracle is None else {**asdict(oracle), "splits": list(ORACLE_SPLITS)}}
+
 
 ORACLE_SPLITS = ("val", "test")
 """The splits whose synthetic samples carry the distribution oracle (training never reads it)."""
@@ -158,20 +183,27 @@ class SyntheticSceneLoader:
         return SyntheticOracle(self.world_seed(index), SyntheticWorldConfig(**self.world), self.oracle).sample_entries
 
 
+def synthetic_splits(config: SynthDatasetConfig) -> dict[str, list[int]]:
+    """The scene indices of each split of the synthetic dataset ``config`` describes."""
+    n_train, n_val, _ = split_counts(config.scenes, config.val_fraction, config.test_fraction)
+    idx = list(range(config.scenes))
+    return {"train": idx[:n_train], "val": idx[n_train : n_train + n_val], "test": idx[n_train + n_val :]}
+
+
+def synthetic_write_config(config: SynthDatasetConfig) -> WriteConfig:
+    """How the synthetic dataset ``config`` describes is laid out into shards."""
+    return WriteConfig(sample=config.sample_config(), scenes_per_shard=config.scenes_per_shard,
+                       time_stride=config.time_stride, train_metric_data=config.train_metric_data)
+
+
 def write_synthetic_dataset(out: Path, config: SynthDatasetConfig, progress=None,
                             partition: tuple[int, int] | None = None, executor: str = "processes") -> dict[str, Any]:
     """Write (or resume writing) the built-in synthetic dataset to ``out``; returns the manifest (with
     ``partition=(i, n)`` only that partition's shards and its record: `scgan_zoo.data.writer.write_dataset`)."""
-    n_train, n_val, n_test = split_counts(config.scenes, config.val_fraction, config.test_fraction)
-    idx = list(range(config.scenes))
-    refs = {"train": idx[:n_train], "val": idx[n_train : n_train + n_val], "test": idx[n_train + n_val :]}
-    wc = WriteConfig(sample=config.sample_config(), scenes_per_shard=config.scenes_per_shard, time_stride=config.time_stride,
-                     train_metric_data=config.train_metric_data)
-    oracle = config.oracle()
-    source = {"kind": "synthetic", "scenes": config.scenes, "seed": config.seed, "world": dict(config.world),
-              "val_fraction": config.val_fraction, "test_fraction": config.test_fraction,
-              "oracle": None if oracle is None else {**asdict(oracle), "splits": list(ORACLE_SPLITS)}}
-    return write_dataset(Path(out), refs, SyntheticSceneLoader(config.seed, dict(config.world), oracle), wc, source,
+    refs = synthetic_splits(config)
+    return write_dataset(Path(out), refs, SyntheticSceneLoader(config.seed, dict(config.world), config.oracle()),
+                         synthetic_write_config(config),
+                         config.source_info(),
                          workers=config.workers, progress=progress, partition=partition, executor=executor)
 
 

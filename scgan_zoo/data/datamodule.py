@@ -38,17 +38,29 @@ def dataset_sample_properties(
 ) -> tuple[RasterGeometry | None, TimeLayout | None]:
     """The raster geometry and time layout of the samples a `TrajectoryDataModule` with this ``root`` /
     ``synthetic`` reads: those its manifest records (also of a dataset whose writing did not finish; a
-    manifest without a layout is of the paper's), else those the ``synthetic`` config would write;
+    manifest without a layout is of the paper's), else (or where that is a synthetic dataset of another world,
+    which `TrajectoryDataModule.prepare_data` regenerates) those the ``synthetic`` config would write;
     ``(None, None)`` when neither says (e.g. explicit shard URLs)."""
     path = Path(root) / "manifest.json" if root is not None else None
     if path is not None and path.is_file():
         try:
-            sample = (json.loads(path.read_text()).get("write_config") or {}).get("sample") or {}
+            manifest = json.loads(path.read_text())
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: corrupt manifest: {e}") from e
-        raster = RasterGeometry.from_dict(sample["raster"]) if sample.get("raster") else None
-        layout = TimeLayout.from_dict(sample["time_layout"]) if sample.get("time_layout") else PAPER_LAYOUT
-        return raster, layout
+        if not isinstance(manifest, dict):
+            raise ValueError(f"{path}: not a scgan_zoo dataset manifest (not a JSON object)")
+        source = manifest.get("source")
+        stale = False
+        if synthetic is not None and isinstance(source, dict) and source.get("kind") == "synthetic":
+            from scgan_zoo.data.build import SynthDatasetConfig
+            from scgan_zoo.data.prepare import world_difference
+
+            stale = world_difference(source, SynthDatasetConfig(**synthetic)) is not None
+        if not stale:  # (a stale one is replaced by `prepare_data` with the one ``synthetic`` writes)
+            sample = (manifest.get("write_config") or {}).get("sample") or {}
+            raster = RasterGeometry.from_dict(sample["raster"]) if sample.get("raster") else None
+            layout = TimeLayout.from_dict(sample["time_layout"]) if sample.get("time_layout") else PAPER_LAYOUT
+            return raster, layout
     if synthetic is not None:
         from scgan_zoo.data.build import SynthDatasetConfig
 
@@ -73,7 +85,8 @@ class TrajectoryDataModule(L.LightningDataModule):
         seed: base seed of all data randomness. strict: raise on corrupt samples instead of skipping.
         predict_split: which split ``predict`` reads.
         synthetic: if ``root`` has no manifest, first write the built-in synthetic dataset there with
-            these `scgan_zoo.data.build.SynthDatasetConfig` fields (``{"scenes": 40, "seed": 0}``).
+            these `scgan_zoo.data.build.SynthDatasetConfig` fields (``{"scenes": 40, "seed": 0}``); a synthetic
+            dataset there of another world version or world config is regenerated (`prepare_data`).
         train_metric_data: also decode the keys only the metrics read (`schema.METRIC_KEYS`: drivable
             region, distance field, kink data) in training batches; off by default, since training never
             reads them and decoding them is most of the reading time.
@@ -120,27 +133,23 @@ class TrajectoryDataModule(L.LightningDataModule):
     # ------------------------------------------------------------------ data preparation
     def prepare_data(self) -> None:
         """Write (or finish writing) the synthetic dataset at ``root`` if ``synthetic`` is configured and
-        ``root`` holds no complete dataset (rank 0 only; an interrupted generation resumes)."""
+        ``root`` holds no complete dataset, or regenerate it there if it is a synthetic dataset of another
+        world version or world config (rank 0 only; `scgan_zoo.data.prepare.ensure_synthetic_dataset` has the
+        rules: an interrupted generation resumes, a regeneration is swapped in atomically, nothing but a
+        dataset's own files is ever removed)."""
         if self.root is None or self.synthetic is None:
             return
-        manifest = self.root / "manifest.json"
-        if manifest.is_file():
-            try:
-                version = read_manifest(self.root)["schema_version"]
-            except ValueError as e:
-                if "did not finish" not in str(e):
-                    raise
-            else:
-                if version != SCHEMA_VERSION:
-                    print(f"{self.root} holds a dataset of schema version {version} (this version writes "
-                          f"{SCHEMA_VERSION}: {SCHEMA_CHANGES[SCHEMA_VERSION]}); it is used as it is, delete it to "
-                          "write the current one", flush=True)
-                return
-        from scgan_zoo.data.build import SynthDatasetConfig, write_synthetic_dataset
+        from scgan_zoo.data.build import SynthDatasetConfig
+        from scgan_zoo.data.prepare import ensure_synthetic_dataset
 
         # Printed, not logged: a first run spends this time before any progress bar appears.
-        print(f"No complete dataset at {self.root}: writing the synthetic one ({self.synthetic})", flush=True)
-        write_synthetic_dataset(self.root, SynthDatasetConfig(**self.synthetic), progress=lambda m: print(m, flush=True))
+        ensure_synthetic_dataset(self.root, SynthDatasetConfig(**self.synthetic), say=lambda m: print(m, flush=True))
+        manifest = read_manifest(self.root)
+        version = manifest["schema_version"]
+        if version != SCHEMA_VERSION:
+            print(f"{self.root} holds a dataset of schema version {version} (this version writes "
+                  f"{SCHEMA_VERSION}: {SCHEMA_CHANGES[SCHEMA_VERSION]}); it is used as it is, delete it to "
+                  "write the current one", flush=True)
 
     def _split_urls(self, split: str) -> tuple[list[str], list[int] | None]:
         urls = self.explicit.get(split)

@@ -1,3 +1,4 @@
+import json
 import logging
 
 import numpy as np
@@ -8,6 +9,7 @@ from scgan_zoo.batch import Batch
 from scgan_zoo.data import TrajectoryDataModule
 from scgan_zoo.data.codec import encode_sample
 from scgan_zoo.data.writer import write_shard
+from scgan_zoo.schema import SCHEMA_VERSION
 from tests.data._fake import FIELD, RASTER, fake_sample, write_fake_dataset
 
 
@@ -247,7 +249,9 @@ def test_prepare_data_resumes_an_interrupted_synthetic_generation(tmp_path, monk
 
     calls = []
     monkeypatch.setattr(build, "write_synthetic_dataset", lambda root, cfg, progress=None: calls.append((root, cfg.scenes)))
-    (tmp_path / "manifest.json").write_text('{"complete": false}')
+    monkeypatch.setattr("scgan_zoo.data.datamodule.read_manifest", lambda root: {"schema_version": SCHEMA_VERSION})
+    source = build.SynthDatasetConfig(scenes=3).source_info()
+    (tmp_path / "manifest.json").write_text(json.dumps({"source": source, "complete": False}))
     TrajectoryDataModule(root=str(tmp_path), synthetic={"scenes": 3}).prepare_data()
     assert calls == [(tmp_path, 3)]
     (tmp_path / "manifest.json").write_text("{not json")

@@ -6,7 +6,8 @@ Each seed gives one scene around one intersection, built in a local frame and th
 random angle and shifted by a random offset into the world frame. One module per concern, each with
 the rules it implements in its docstring:
 
-* `config`: `SyntheticWorldConfig` (the knobs) and the manoeuvre names (``LEFT``, ``STRAIGHT``, ...).
+* `config`: `SyntheticWorldConfig` (the knobs), the manoeuvre names (``LEFT``, ``STRAIGHT``, ...) and
+  ``WORLD_VERSION``, bumped whenever a seed's world changes (recorded in the dataset manifest).
 * `layout`, the road: a 4-way or T intersection, its lane graph (Argoverse 2 semantics), turn-only
   lanes, drivable areas and crosswalks.
 * `traffic`, who drives where and how: vehicles, buses and cyclists with their manoeuvre, route,
@@ -48,6 +49,8 @@ from scgan_zoo.sources.synthetic.config import (
     RIGHT,
     STATIONARY,
     STRAIGHT,
+    WORLD_CHANGES,
+    WORLD_VERSION,
     SyntheticWorldConfig,
 )
 from scgan_zoo.sources.synthetic.oracle import OracleConfig, OracleFutures, SyntheticOracle
@@ -59,6 +62,8 @@ __all__ = [
     "RIGHT",
     "STATIONARY",
     "STRAIGHT",
+    "WORLD_CHANGES",
+    "WORLD_VERSION",
     "OracleConfig",
     "OracleFutures",
     "SyntheticOracle",

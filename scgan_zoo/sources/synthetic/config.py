@@ -1,11 +1,22 @@
-"""`SyntheticWorldConfig`, the knobs of the synthetic world, and the names of the manoeuvres."""
+"""`SyntheticWorldConfig`, the knobs of the synthetic world, the names of the manoeuvres and the world version."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+import json
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 LEFT, STRAIGHT, RIGHT, STATIONARY = "left", "straight", "right", "stationary"
 MANEUVERS = (LEFT, STRAIGHT, RIGHT)  # what a lane can allow, ordered from the leftmost lane
+
+WORLD_VERSION = 1
+"""Bumped whenever the same seed and config give another world (layout, traffic, simulation, noise or the
+oracle's draws); recorded in the manifest of ``data synth``, so that a dataset of an older world is told apart
+(`scgan_zoo.data.prepare` regenerates it). `WORLD_CHANGES` says what each version changed."""
+
+WORLD_CHANGES = {
+    1: "the first recorded world version (datasets written before it record none)",
+}
 
 
 @dataclass(frozen=True)
@@ -69,3 +80,7 @@ class SyntheticWorldConfig:
             raise ValueError(f"SyntheticWorldConfig.maneuver_weights must be 3 weights >= 0, not all 0, got {w!r}")
         if not 0.0 <= self.noise_correlation < 1.0:
             raise ValueError(f"SyntheticWorldConfig.noise_correlation must be in [0, 1), got {self.noise_correlation}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every field as JSON values (tuples as lists), as the manifest records the world config."""
+        return json.loads(json.dumps(asdict(self)))
