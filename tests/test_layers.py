@@ -27,7 +27,7 @@ LAYERS = [
 LEVEL = {name: i for i, names in enumerate(LAYERS) for name in names}
 INNER_ORDER: dict[str, list[set[str]]] = {
     "data": [
-        {"codec", "manifest", "samples", "av2_submission"},  # one sample <-> bytes; the plan and manifest; scene -> samples; the AV2 submission file
+        {"codec", "manifest", "samples", "av2_submission", "statistics"},  # one sample <-> bytes; the plan and manifest; scene -> samples; the AV2 submission file; what samples look like
         {"windows", "stream"},  # crowd samples (over samples); shards -> Batch (over codec)
         {"writer"},  # shards on one executor interface
         {"build"},  # one dataset builder per source
