@@ -265,6 +265,37 @@ def test_followers_keep_their_distance(clean_worlds):
     assert overlaps <= 1e-4 * pair_steps
 
 
+def test_stop_signs_hold_vehicles_for_their_dwell_and_then_release_them():
+    """World version 2: every vehicle that comes to rest before its stop sign waits there for its dwell time and
+    then goes (in world version 1 the wait was counted only within 2 m of the stop position, so most cars, at
+    rest their minimum gap of 1.5-3 m short of it, waited for good)."""
+    from scgan_zoo.sources.synthetic.world import simulated_traffic
+
+    cfg = SyntheticWorldConfig(stop_sign_probability=1.0, num_steps=300)  # 30 s: time to queue, wait and go
+    budget = int(15.0 / DT)  # ample for a queue's waits (each 1-2 s) and creeping up to the line
+    waited = far = 0
+    for seed in range(8):
+        _, _, agents, sim = simulated_traffic(seed, cfg)
+        for i, ag in enumerate(agents):
+            if not math.isfinite(ag.stop_s):
+                continue
+            at_rest = sim.valid[i] & sim.stopping[i] & (sim.v[i] < 0.05) & (ag.stop_s - sim.s[i] < 4.0)
+            if not at_rest.any():
+                continue
+            t0 = int(np.flatnonzero(at_rest)[0])
+            if t0 + budget >= cfg.num_steps or not sim.valid[i, t0 : t0 + budget].all():
+                continue
+            waited += 1
+            far += ag.min_gap > 2.0  # the cars version 1 never released
+            released = np.flatnonzero(~sim.stopping[i, t0:])
+            assert released.size and released[0] <= budget, (seed, i, ag.min_gap, ag.stop_dwell)
+            after = t0 + int(released[0])
+            slow_near = sim.valid[i, :after] & (sim.v[i, :after] < 0.3) & (ag.stop_s - sim.s[i, :after] < 4.0)
+            assert slow_near.sum() * DT >= ag.stop_dwell - DT  # it did wait its dwell at the line
+            assert sim.s[i, after:].max() > ag.stop_s  # and then crossed the line
+    assert waited >= 15 and far >= 5, (waited, far)  # not vacuous
+
+
 def test_vehicles_slow_down_for_turns(clean_worlds):
     cfg = SyntheticWorldConfig()
     turning_speed, straight_speed, lateral = [], [], []

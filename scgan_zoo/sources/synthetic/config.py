@@ -9,13 +9,15 @@ from typing import Any
 LEFT, STRAIGHT, RIGHT, STATIONARY = "left", "straight", "right", "stationary"
 MANEUVERS = (LEFT, STRAIGHT, RIGHT)  # what a lane can allow, ordered from the leftmost lane
 
-WORLD_VERSION = 1
+WORLD_VERSION = 2
 """Bumped whenever the same seed and config give another world (layout, traffic, simulation, noise or the
 oracle's draws); recorded in the manifest of ``data synth``, so that a dataset of an older world is told apart
 (`scgan_zoo.data.prepare` regenerates it). `WORLD_CHANGES` says what each version changed."""
 
 WORLD_CHANGES = {
     1: "the first recorded world version (datasets written before it record none)",
+    2: "stop signs release the vehicles waiting at them (the wait counted only within 2 m of the stop position, "
+       "where most cars, resting their minimum gap of 1.5-3 m short of it, never were)",
 }
 
 

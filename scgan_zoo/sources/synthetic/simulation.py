@@ -4,7 +4,8 @@ Longitudinal motion is an IDM car follower whose leader is the nearest vehicle a
 route (including the first 8 m of connectors diverging from the own approach lane, and connectors
 merging into the own exit lane, by distance to the merge point), and whose desired speed is the
 agent's speed cap (`scgan_zoo.sources.synthetic.traffic`), read a little ahead. Vehicles at a stop
-sign stop at the line for their dwell time. Vehicles enter at the far end of their approach (waiting
+sign stop at the line (at rest within their minimum gap and ``STOP_REACH`` of it) for their dwell
+time, then go. Vehicles enter at the far end of their approach (waiting
 until there is room) or start mid-route at t=0, and leave (become invalid) when they run off the end of
 their exit road: every actor is valid on one contiguous run. Not modelled: yielding to crossing
 traffic inside the box (paths of crossing vehicles may briefly overlap there), lane changes, traffic
@@ -25,6 +26,7 @@ from scgan_zoo.sources.synthetic.traffic import GRID, Agent
 
 _PREVIEW = 1.0  # seconds of look-ahead on the speed cap
 _DIVERGE_WINDOW = 8.0  # metres into a diverging connector where a car still counts as a leader
+STOP_REACH = 1.0  # metres beyond its minimum gap from the stop position where a stopped car waits out its dwell
 
 
 @dataclass
@@ -167,8 +169,10 @@ class _Traffic:
         v_new = np.where(self.active, np.maximum(v + acc * DT, 0.0), v)
         accel = (v_new - v) * (1.0 / DT)
 
-        # Stop-sign bookkeeping: count the time spent (nearly) stopped at the line, then release.
-        self.stop_timer += DT * (self.stopping & self.active & (v < 0.3) & (gap_stop < 2.0))
+        # Stop-sign bookkeeping: count the time spent (nearly) stopped at the line, then release. The IDM
+        # brings a car to rest about its minimum gap short of the stop position (1.5-3 m), so "at the line"
+        # is within that gap and a metre (world version 2; a fixed 2 m held most cars there for good).
+        self.stop_timer += DT * (self.stopping & self.active & (v < 0.3) & (gap_stop < self.min_gap + STOP_REACH))
         self.stopping &= self.stop_timer < self.stop_dwell
 
         self.s = s + 0.5 * (v + v_new) * DT
