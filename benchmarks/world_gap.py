@@ -19,9 +19,9 @@ target, the map's lane widths and lane curvatures, the zoo's constant velocity (
 the samples' drivable regions by the exact path, and how often the ground truth itself is off its region), and
 the rasters' drivable / centreline / crosswalk pixel shares and the drivable regions' sizes and shapes
 (`scgan_zoo.data.statistics` has every rule), and the zoo's synthetic vehicle checkpoints on both sides (their
-ORFP overall, by the target's speed and by manoeuvre; ``--models`` none skips them). Outputs, one pair per
-world version (`scgan_zoo.sources.synthetic.WORLD_VERSION`): ``world_gap.v<V>.json`` (everything) and
-``table.v<V>.md``.
+ORFP overall, by the target's speed and by manoeuvre; ``--models`` with no name skips them). Outputs, one pair
+per world version (`scgan_zoo.sources.synthetic.WORLD_VERSION`) and world overrides (`result_name`):
+``world_gap.v<V>[.<overrides>].json`` (everything) and ``table.v<V>[.<overrides>].md``.
 """
 
 from __future__ import annotations
@@ -353,6 +353,13 @@ def table(results: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def result_name(world_version: int, world: dict[str, Any]) -> str:
+    """``v<world version>``, then the world overrides (``v2.red_light_probability-0.5``): one result per world,
+    so the gap before and after a change of the world, or with an option on, sit side by side."""
+    parts = [f"v{world_version}"] + [f"{k}-{json.dumps(v).replace(' ', '')}" for k, v in sorted(world.items())]
+    return ".".join(parts).replace("/", "_").replace('"', "")
+
+
 def run(opts: argparse.Namespace) -> dict[str, Any]:
     torch.set_num_threads(opts.threads)
     t0 = time.perf_counter()
@@ -379,9 +386,9 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         "statistics": stats,
         "models": models,
     }
-    version = synth_info["world_version"]  # one result per world version: the gap before and after a change
-    write_text(opts.out / f"world_gap.v{version}.json", json.dumps(results, indent=2) + "\n")
-    write_text(opts.out / f"table.v{version}.md", table(results))
+    name = result_name(synth_info["world_version"], synth_info["world"])
+    write_text(opts.out / f"world_gap.{name}.json", json.dumps(results, indent=2) + "\n")
+    write_text(opts.out / f"table.{name}.md", table(results))
     return results
 
 

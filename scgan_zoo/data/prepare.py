@@ -8,7 +8,8 @@ finds at ``root/manifest.json`` decides (`synthetic_dataset_state`):
   ``source.world_config`` are what this version writes for the asked ``world``): reused when complete,
   finished when not (as before world versions were recorded).
 * ``"stale"``: a synthetic dataset of another world (another version, another config, or none recorded:
-  written before world versions were): regenerated. The new dataset is written into ``.<name>.regenerating``
+  written before world versions were): regenerated. A world option its manifest does not name counts as at
+  its default (an option added without a version bump leaves the world as it was while off). The new dataset is written into ``.<name>.regenerating``
   beside ``root`` (resumable like any write), then swapped in by two renames and the old one removed. Only
   a folder that holds nothing but a dataset's own files (`foreign_entries`) is ever removed; anything else
   there is refused before any work, naming it.
@@ -64,11 +65,21 @@ def world_difference(source: dict[str, Any], config: SynthDatasetConfig) -> str 
         return f"it records no world version (written before versions were; this version writes world {want['world_version']})"
     if have != want["world_version"]:
         return f"it is of world version {have}, this version writes {want['world_version']}"
-    if source.get("world_config") != want["world_config"]:
-        old = source.get("world_config") or {}
-        changed = sorted(k for k in set(old) | set(want["world_config"]) if old.get(k) != want["world_config"].get(k))
+    old, new = source.get("world_config") or {}, want["world_config"]
+    # An option added later without a version bump leaves the world as it was while at its default, so a
+    # manifest written before it (without its key) is of the same world as long as it is at that default.
+    defaults = _world_defaults()
+    changed = sorted(k for k in set(old) | set(new)
+                     if old.get(k, defaults.get(k)) != new.get(k) or (k in old and k not in new))
+    if changed:
         return f"its world config differs in {', '.join(changed)}"
     return None
+
+
+def _world_defaults() -> dict[str, Any]:
+    from scgan_zoo.sources.synthetic import SyntheticWorldConfig
+
+    return SyntheticWorldConfig().to_dict()
 
 
 def synthetic_dataset_state(root: Path, config: SynthDatasetConfig) -> tuple[str, str | None]:

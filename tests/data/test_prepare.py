@@ -97,6 +97,16 @@ def test_a_dataset_of_another_world_is_regenerated_and_swapped_in(written, tmp_p
     assert ensure_synthetic_dataset(root, asked, say=lambda m: None) == "current"
 
 
+def test_a_world_option_the_manifest_does_not_name_counts_as_at_its_default(written, tmp_path):
+    root = copy_of(written["tiny"], tmp_path / "ds")
+    m = manifest(root)
+    del m["source"]["world_config"]["red_light_probability"]  # as written before that option existed
+    (root / "manifest.json").write_text(json.dumps(m))
+    assert synthetic_dataset_state(root, cfg()) == ("current", None)
+    state, why = synthetic_dataset_state(root, cfg({**TINY_WORLD, "red_light_probability": 0.5}))
+    assert state == "stale" and "red_light_probability" in why
+
+
 def test_user_files_beside_a_stale_dataset_stop_it_before_any_work(written, tmp_path):
     root = copy_of(written["tiny"], tmp_path / "ds")
     (root / "notes.txt").write_text("mine")

@@ -296,6 +296,44 @@ def test_stop_signs_hold_vehicles_for_their_dwell_and_then_release_them():
     assert waited >= 15 and far >= 5, (waited, far)  # not vacuous
 
 
+def test_red_lights_hold_their_arms_until_green_and_queue_the_traffic():
+    from scgan_zoo.sources.synthetic.layout import build_layout
+    from scgan_zoo.sources.synthetic.world import simulated_traffic
+
+    on = SyntheticWorldConfig(red_light_probability=1.0, red_until=(9.0, 9.0))
+    for seed in range(4):  # drawn after the rest of the layout: the same roads and lane graph with it or without
+        off_layout = build_layout(np.random.default_rng(seed), SyntheticWorldConfig())
+        on_layout = build_layout(np.random.default_rng(seed), on)
+        assert off_layout.red_until == {} and on_layout.red_until == {k: 9.0 for k in on_layout.arms}
+        assert off_layout.lanes.keys() == on_layout.lanes.keys()
+        for k, lane in off_layout.lanes.items():
+            assert np.array_equal(lane.centerline, on_layout.lanes[k].centerline)
+            assert lane.successors == on_layout.lanes[k].successors
+    green = int(round(9.0 / DT))
+    held = went = 0
+    slow, queued = {"on": 0, "off": 0}, {"on": 0, "off": 0}
+    for seed in range(10):
+        for name, cfg in (("on", on), ("off", SyntheticWorldConfig())):
+            _, _, agents, sim = simulated_traffic(seed, replace(cfg, num_steps=160))
+            t = green - 5  # just before green
+            for i, ag in enumerate(agents):
+                if ag.object_type == "cyclist" or not sim.valid[i, t]:
+                    continue
+                short = ag.route.stop_s - 0.5 * ag.length - 0.5 - sim.s[i, t]  # to where it would stop, m
+                slow[name] += sim.v[i, t] < 0.5
+                queued[name] += sim.v[i, t] < 0.5 and 3.0 < short < 80.0  # crawling behind another car
+                if name == "off" or not math.isfinite(ag.stop_s):
+                    continue
+                before = sim.valid[i, :green]
+                assert (sim.s[i, :green][before] <= ag.stop_s + 1e-9).all()  # nobody held crosses before green
+                held += 1
+                went += bool((sim.s[i, green:][sim.valid[i, green:]] > ag.stop_s).any())
+    assert held >= 50 and went >= 25, (held, went)
+    assert slow["on"] >= 2 * slow["off"] and queued["on"] > queued["off"], (slow, queued)
+    rate = compliance_stats([generate_scene(s, on) for s in range(6)])["rate"]
+    assert rate > 0.05  # the paper's case still occurs (vehicles turning after the light)
+
+
 def test_vehicles_slow_down_for_turns(clean_worlds):
     cfg = SyntheticWorldConfig()
     turning_speed, straight_speed, lateral = [], [], []
@@ -453,6 +491,8 @@ def test_config_knobs_shape_the_world():
         ({"lanes_per_approach": (0, 2)}, "lanes_per_approach"),
         ({"maneuver_weights": (0.0, 0.0, 0.0)}, "maneuver_weights"),
         ({"noise_correlation": 1.0}, "noise_correlation"),
+        ({"red_light_probability": -0.1}, "red_light_probability"),
+        ({"red_until": (9.0, 2.0)}, "red_until"),
     ],
 )
 def test_config_rejects_bad_values(kwargs, field):

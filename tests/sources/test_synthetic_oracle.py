@@ -29,7 +29,8 @@ from scgan_zoo.sources.synthetic import (
 from scgan_zoo.sources.synthetic.oracle import _connector, _Draws
 
 STRIDE = 25  # every 25th eligible step of each vehicle: ~80 samples over the two worlds
-WORLDS = {"default": (1, SyntheticWorldConfig()), "stop signs": (3, SyntheticWorldConfig(stop_sign_probability=1.0))}
+WORLDS = {"default": (1, SyntheticWorldConfig()), "stop signs": (3, SyntheticWorldConfig(stop_sign_probability=1.0)),
+          "red lights": (2, SyntheticWorldConfig(red_light_probability=1.0, red_until=(3.0, 6.0)))}
 FUTURE_STEPS = np.arange(5, 41, 5)  # the paper layout's future rows
 
 
@@ -75,8 +76,10 @@ def test_a_draw_with_the_vehicles_own_choices_replays_its_track() -> None:
     # The re-simulation is the world's: with the logged vehicle's own parameters, among the replayed traffic,
     # it reproduces the simulated track step for step (leaders, curves and stop-sign waits included).
     stop_events = checked = 0
-    for seed in (0, 1, 3):
-        oracle = SyntheticOracle(seed, SyntheticWorldConfig(stop_sign_probability=1.0))
+    red = SyntheticWorldConfig(red_light_probability=1.0, red_until=(3.0, 6.0))
+    for seed, cfg in ((0, WORLDS["stop signs"][1]), (1, WORLDS["stop signs"][1]), (3, WORLDS["stop signs"][1]),
+                      (0, red), (2, red)):
+        oracle = SyntheticOracle(seed, cfg)
         sim = oracle.sim
         for k, (actor, t) in enumerate(eligible_targets(oracle.scene, SampleConfig())):
             target = oracle.keep[actor]
@@ -89,7 +92,7 @@ def test_a_draw_with_the_vehicles_own_choices_replays_its_track() -> None:
             assert np.array_equal(s[0], sim.s[target, window]) and np.array_equal(a[0], sim.a[target, window])
             stop_events += waits
             checked += 1
-    assert stop_events >= 3 and checked >= 20, (stop_events, checked)
+    assert stop_events >= 6 and checked >= 30, (stop_events, checked)
 
 
 def test_the_history_weights_are_the_tracker_noise_likelihood() -> None:

@@ -13,7 +13,8 @@ the rules it implements in its docstring:
 * `traffic`, who drives where and how: vehicles, buses and cyclists with their manoeuvre, route,
   speed cap, driver parameters and arrival time.
 * `simulation`, how they move: an IDM car follower along each route (leaders on the own, diverging
-  and merging lanes; stop signs; entering and leaving), and the true states it gives.
+  and merging lanes; stop signs and, as an option, red lights; entering and leaving), and the true states it
+  gives.
 * `pedestrians`: the context pedestrians, on crosswalks and sidewalks.
 * `world`, the scene: `generate_world` / `generate_scene` (world frame, Argoverse 2 track conventions,
   tracker noise) and `SyntheticWorld`, the ground truth it knows (lane manoeuvres, connector turns,

@@ -43,6 +43,8 @@ class SyntheticWorldConfig:
     crosswalk_probability: float = 0.8
     crosswalk_width: tuple[float, float] = (3.0, 4.5)
     stop_sign_probability: float = 0.2
+    red_light_probability: float = 0.0  # per arm: a red light holds its approach until ``red_until`` (0: off)
+    red_until: tuple[float, float] = (2.0, 9.0)  # scene time (s) when a red arm's light turns green
     speed_limit: tuple[float, float] = (10.0, 15.0)  # per scene
     desired_speed_factor: tuple[float, float] = (0.8, 1.05)  # per vehicle, times the speed limit
     lateral_accel: tuple[float, float] = (1.5, 3.0)  # per vehicle comfort limit on curves, m/s^2

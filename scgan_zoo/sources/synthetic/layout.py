@@ -87,6 +87,7 @@ class Layout:
     stop_sign_lanes: set[int]
     drivable: list[np.ndarray]  # local frame
     crosswalks: list[np.ndarray]
+    red_until: dict[int, float] = field(default_factory=dict)  # arm -> scene time (s) its red light turns green
 
     def to_map(self, tf: Transform) -> Map:
         lanes = {}
@@ -188,9 +189,14 @@ def build_layout(rng: np.random.Generator, cfg: SyntheticWorldConfig) -> Layout:
     _add_straight_lanes(arms, half, width, lanes, lengths)
     turns = _add_connectors(rng, arms, half, width, lanes, lengths)
     drivable, crosswalks = _areas(arms, half, width)
+    red_until = {}
+    if cfg.red_light_probability > 0:  # drawn last and only when on: the rest of the layout is the same either way
+        for k in sorted(arms):
+            if rng.random() < cfg.red_light_probability:
+                red_until[k] = float(rng.uniform(*cfg.red_until))
     return Layout(
         kind="T" if is_t else "4-way", width=width, half=half, speed_limit=speed_limit, arms=arms, lanes=lanes,
-        lane_lengths=lengths, **turns, drivable=drivable, crosswalks=crosswalks,
+        lane_lengths=lengths, **turns, drivable=drivable, crosswalks=crosswalks, red_until=red_until,
     )
 
 

@@ -10,7 +10,7 @@ draws those futures by re-simulating the target with the world's own code (`draw
 What is kept, what is drawn again
 ---------------------------------
 * **Kept** (the past shows it, or the world fixed it before the past): the vehicle's approach lane, type,
-  size, lateral offset in its lane and whether its approach's stop sign applies to it; its state from the
+  size, lateral offset in its lane and whether its approach's stop sign or red light applies to it; its state from the
   first history step on (position along its route, speed, time already waited at the stop line), the
   world's own, without tracker noise.
 * **Drawn again** from the world's prior (`draw_vehicle`): the manoeuvre among those its lane allows while
@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 
 from scgan_zoo.geometry import world_to_actor
-from scgan_zoo.scene import VEHICLE_TYPES, Scene
+from scgan_zoo.scene import DT, VEHICLE_TYPES, Scene
 from scgan_zoo.schema import TRACK_DT, TimeLayout
 from scgan_zoo.sources.synthetic.config import SyntheticWorldConfig
 from scgan_zoo.sources.synthetic.layout import Layout, Transform
@@ -262,7 +262,9 @@ class _Draws:
         for traffic in self.traffics:
             c = slice(N, None)
             traffic.stop_timer[c] = timer
-            traffic.stopping[c] = applies & (timer < traffic.stop_dwell[c])
+            # (as the state before step t0: the release check of step t0 - 1, at its time)
+            held = (t0 - 1) * DT < traffic.release_time[c]
+            traffic.stopping[c] = applies & ((timer < traffic.stop_dwell[c]) | held)
             traffic.active[c] = True
             s_part, a_part = np.empty((traffic.s.shape[0] - N, t_end - t0)), np.empty((traffic.s.shape[0] - N, t_end - t0))
             for k, step in enumerate(range(t0, t_end)):
@@ -272,7 +274,7 @@ class _Draws:
                 if step <= t_c:
                     traffic.s[c], traffic.v[c] = sim.s[target, step], sim.v[target, step]
                 s_part[:, k] = traffic.s[c]
-                a_part[:, k] = traffic.step()[c]
+                a_part[:, k] = traffic.step(step * DT)[c]
             s_out.append(s_part)
             a_out.append(a_part)
         return np.concatenate(s_out), np.concatenate(a_out)

@@ -5,11 +5,11 @@ route (including the first 8 m of connectors diverging from the own approach lan
 merging into the own exit lane, by distance to the merge point), and whose desired speed is the
 agent's speed cap (`scgan_zoo.sources.synthetic.traffic`), read a little ahead. Vehicles at a stop
 sign stop at the line (at rest within their minimum gap and ``STOP_REACH`` of it) for their dwell
-time, then go. Vehicles enter at the far end of their approach (waiting
+time, then go; at a red light (an option) they stop there the same way and go when it turns green. Vehicles enter at the far end of their approach (waiting
 until there is room) or start mid-route at t=0, and leave (become invalid) when they run off the end of
 their exit road: every actor is valid on one contiguous run. Not modelled: yielding to crossing
-traffic inside the box (paths of crossing vehicles may briefly overlap there), lane changes, traffic
-lights. `simulated_states` turns the simulated arc lengths into true ``[x, y, v, a, heading,
+traffic inside the box (paths of crossing vehicles may briefly overlap there), lane changes, signal
+cycles (a red light turns green once). `simulated_states` turns the simulated arc lengths into true ``[x, y, v, a, heading,
 heading_rate]`` states (speed, IDM acceleration, path heading, speed x path curvature).
 """
 
@@ -54,7 +54,7 @@ def simulate(agents: list[Agent], layout: Layout, T: int) -> Sim:
         sim.s[:, t] = traffic.s
         sim.v[:, t] = traffic.v
         sim.stopping[:, t], sim.stop_timer[:, t] = traffic.stopping, traffic.stop_timer
-        sim.a[:, t] = traffic.step()
+        sim.a[:, t] = traffic.step(t * DT)
     return sim
 
 
@@ -75,8 +75,8 @@ class _Traffic:
         self.cap_flat = np.concatenate([ag.speed_cap for ag in agents])
         attr = {name: np.array([getattr(ag, name) for ag in agents], dtype=np.float64)
                 for name in ("length", "a_max", "b_comf", "headway", "min_gap", "s_entry", "t_entry", "v_entry",
-                             "stop_s", "stop_dwell")}
-        self.v_entry, self.stop_dwell = attr["v_entry"], attr["stop_dwell"]
+                             "stop_s", "stop_dwell", "release_time")}
+        self.v_entry, self.stop_dwell, self.release_time = attr["v_entry"], attr["stop_dwell"], attr["release_time"]
         self.route_len = np.array([ag.route.length for ag in agents])
         self.interacts = np.array([ag.interacts for ag in agents])
         half_len = 0.5 * attr["length"]
@@ -143,8 +143,9 @@ class _Traffic:
         if t == 0:
             self.stopping &= self.stop_s > s
 
-    def step(self) -> np.ndarray:
-        """One IDM update of the active agents (leaders on the route, stop lines); returns the accelerations."""
+    def step(self, now: float) -> np.ndarray:
+        """One IDM update of the active agents (leaders on the route, stop lines) at scene time ``now`` (s);
+        returns the accelerations."""
         s, v = self.s, self.v
         idx, lane, local = self.lane_positions()
         ahead = self.offset[:, lane] + (local - s[:, None])  # [i, j]: how far j is ahead along i's route
@@ -173,7 +174,8 @@ class _Traffic:
         # brings a car to rest about its minimum gap short of the stop position (1.5-3 m), so "at the line"
         # is within that gap and a metre (world version 2; a fixed 2 m held most cars there for good).
         self.stop_timer += DT * (self.stopping & self.active & (v < 0.3) & (gap_stop < self.min_gap + STOP_REACH))
-        self.stopping &= self.stop_timer < self.stop_dwell
+        # A red light (release_time) holds it until green whatever it has waited.
+        self.stopping &= (self.stop_timer < self.stop_dwell) | (now < self.release_time)
 
         self.s = s + 0.5 * (v + v_new) * DT
         self.v = v_new

@@ -8,7 +8,10 @@
   acceleration, headway, minimum gap), and a per-route speed cap: the desired speed, limited on curves to
   ``sqrt(a_lat / curvature)`` and back-propagated with the comfortable deceleration, so vehicles slow
   down *before* turns. A vehicle on an approach with a stop sign (``stop_sign_probability``) stops at the
-  line for 1-2 s, unless it starts too close to stop comfortably.
+  line for 1-2 s, unless it starts too close to stop comfortably. With ``red_light_probability`` (off by
+  default) an arm may have a red light that turns green at a time drawn from ``red_until``: its vehicles stop at
+  the line (same rule) and queue behind each other until then, and go at green (after their dwell too where
+  the arm also has a stop sign).
 * **Arrival times**: each vehicle is given a target arrival time at its stop line drawn from
   ``arrival_window`` (seconds of scene time) and is placed (or made to enter) accordingly (see the
   package's "Scene-compliance cases").
@@ -90,8 +93,9 @@ class Agent:
     s_entry: float
     t_entry: float
     v_entry: float
-    stop_s: float  # where to stop (centre position), nan if no stop sign
-    stop_dwell: float
+    stop_s: float  # where to stop (centre position), nan if no stop sign or red light holds it
+    stop_dwell: float  # s to wait at rest at a stop sign (0 at a red light without one)
+    release_time: float = 0.0  # scene time (s) before which it may not leave its stop line (a red light's green)
 
 
 def _speed_cap(route: Route, v_des: float, a_lat: float, b: float) -> np.ndarray:
@@ -162,15 +166,18 @@ def draw_vehicle(rng: np.random.Generator, cfg: SyntheticWorldConfig, layout: La
     if s_entry < 0.0:
         s_entry, t_entry = 0.0, -s_entry / v_entry
     stop_at = route.stop_s - 0.5 * float(length) - 0.5
-    # A vehicle that starts too close to the line to stop comfortably rolls through.
-    stop = arm.stop_sign and stop_at - s_entry > v_entry**2 / (2 * b_comf)
+    # A vehicle that starts too close to the line to stop comfortably rolls through (a stop sign or a red light).
+    red_until = layout.red_until.get(arm.k, 0.0)
+    stop = (arm.stop_sign or red_until > 0) and stop_at - s_entry > v_entry**2 / (2 * b_comf)
     return Agent(
         object_type="bus" if bus else "vehicle", route=route, length=float(length), width=float(width),
         lateral_offset=float(rng.uniform(-0.15, 0.15)), speed_cap=cap, a_max=float(a_max), b_comf=b_comf,
         headway=float(rng.uniform(1.0, 1.8)), min_gap=float(rng.uniform(1.5, 3.0)), interacts=True,
         s_entry=float(s_entry), t_entry=t_entry, v_entry=v_entry,
         stop_s=stop_at if stop else math.nan,
-        stop_dwell=float(rng.uniform(1.0, 2.0)),
+        # (drawn in any case, to keep the random stream; a red light alone holds a car only until green)
+        stop_dwell=float(rng.uniform(1.0, 2.0)) * (1.0 if arm.stop_sign or red_until <= 0 else 0.0),
+        release_time=red_until,
     )
 
 
