@@ -1,7 +1,8 @@
 """Trajectory metrics of the SC-GAN paper as torchmetrics metrics (DDP-safe sum/count states).
 
 * `DisplacementError`: ADE / FDE, mean@K or min@K; `SampleSpread`: the samples' diversity;
-  `WindowMinDisplacementError`: best of K per window, the Social-GAN (ETH/UCY) convention.
+  `WindowMinDisplacementError`: best of K per window, the Social-GAN (ETH/UCY) convention; `ZSensitivity`:
+  the generator's sensitivity to its noise (pairwise sample distance / pairwise noise distance).
 * `OffRoadDistance` (ORD, m) and `OffRoadFalsePositive` (ORFP, %): against the drivable region,
   exact (shapely) or fast (distance-field lookup, default).
 * `paper_metrics()`: the paper's table columns as one `MetricCollection` fed ``(preds, batch)``.
@@ -22,6 +23,7 @@ from scgan_zoo.metrics.displacement import (
     DisplacementError,
     SampleSpread,
     WindowMinDisplacementError,
+    ZSensitivity,
     sample_spread,
 )
 from scgan_zoo.metrics.forecasting import (
@@ -30,7 +32,7 @@ from scgan_zoo.metrics.forecasting import (
     leaderboard_metrics,
     leaderboard_names,
 )
-from scgan_zoo.metrics.functional import BoundaryRefinement, FieldLookup
+from scgan_zoo.metrics.functional import BoundaryRefinement, FieldLookup, pairwise_sample_distances, z_sensitivity
 from scgan_zoo.metrics.interpret import InterpretFromSamples, InterpretMetrics
 from scgan_zoo.metrics.manoeuvres import ByManoeuvre
 from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive
@@ -53,9 +55,12 @@ __all__ = [
     "OraclePrecision",
     "SampleSpread",
     "WindowMinDisplacementError",
+    "ZSensitivity",
     "leaderboard_metrics",
     "leaderboard_names",
     "oracle_metrics",
     "paper_metrics",
+    "pairwise_sample_distances",
     "sample_spread",
+    "z_sensitivity",
 ]

@@ -17,6 +17,7 @@ from scgan_zoo.metrics.functional.displacement import (
     _displacement_update,
     per_sample_errors,
     window_min_displacement_error,
+    z_sensitivity,
 )
 
 
@@ -149,3 +150,22 @@ class SampleSpread(SumCountMetric):
 
     def batch_inputs(self, batch: Batch) -> tuple[tuple[Any, ...], dict[str, Any]]:
         return (), {}
+
+
+class ZSensitivity(SumCountMetric):
+    """The generator's sensitivity to z: the mean over actors of `z_sensitivity` (mean pairwise sample distance
+    over mean pairwise noise distance; metres per unit of noise distance). A generator that ignores its noise
+    (mode collapse in the sense of MSGAN, Mao et al. 2019) scores ~0; actors whose noises are all equal are left
+    out.
+
+    ``update(preds [B, K, T, 2], noise [B, K, Z])``: the samples and the noise they were generated from (not
+    a `paper_metrics` member: it needs the noise, which the batch does not hold).
+    """
+
+    is_differentiable = True
+    higher_is_better = True
+
+    def update(self, preds: Tensor, noise: Tensor) -> None:
+        ratio = z_sensitivity(preds, noise)
+        known = ~torch.isnan(ratio)
+        self.accumulate(ratio[known].sum(), int(known.sum()))

@@ -9,6 +9,11 @@ each one uses is stated in its docstring.
   stacked with the scene raster, the past states are fused in 2D, and a CNN scores the stack.
 * `TrajectoryCritic` (baselines): the past states and the trajectory encoded by an MLP or an LSTM,
   optionally concatenated with a CNN feature vector of the scene raster.
+
+Both take ``packing`` (PacGAN, `scgan_zoo.models.packing`; not in the paper, 1 = the paper's): ``m`` rows
+scored jointly, their inputs concatenated at the critic's first layer (PacGAN's choice: only the input layer
+widens), every row returning its pack's score. With ``packing=1`` the network and its forward pass are exactly
+the unpacked ones (no extra operation).
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from scgan_zoo.models.backbones import (
     scale_states,
 )
 from scgan_zoo.models.layers import PlainLSTM, mlp
+from scgan_zoo.models.packing import check_packing, pack, unpack_scores
 from scgan_zoo.models.rasterizer import TrajectoryRasterizer
 from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 
@@ -91,6 +97,12 @@ class SceneCompliantCritic(nn.Module):
     ``geometry`` is the scene raster's `RasterGeometry` (default: the paper's 300 x 300 at 0.2 m/px,
     origin (50, 150)); ``sigma`` the Gaussian's standard deviation in metres.
 
+    ``packing`` (PacGAN, not in the paper; 1 = off): the input stacks (scene + occupancy) of ``m`` rows are
+    concatenated along the channels and so are their state embeddings (the stem sees ``m * in_chans`` channels,
+    the state channels are ``m * state_channels``): each member's trajectory stays aligned with its own scene
+    raster, and from the first convolution on the critic can compare the members. The rest of the network is
+    unchanged; every row returns its pack's score (`scgan_zoo.models.packing`).
+
     ``forward(batch, traj [B, T, 2]) -> [B]``.
     """
 
@@ -113,8 +125,10 @@ class SceneCompliantCritic(nn.Module):
         history_steps: int = HISTORY_STEPS,
         state_dim: int = STATE_DIM,
         future_stride: int = 1,
+        packing: int = 1,
     ) -> None:
         super().__init__()
+        self.packing = m = check_packing(type(self).__name__, packing)
         if future_stride < 1 or future_steps % future_stride:
             raise ValueError(
                 f"SceneCompliantCritic: future_stride must be >= 1 and divide future_steps ({future_steps}) so the "
@@ -146,15 +160,17 @@ class SceneCompliantCritic(nn.Module):
         self.in_chans = in_chans
         hw = (geometry.height, geometry.width)
         if encoder == "dcgan":
-            self.stem = DCGANEncoder(in_chans, base_channels, num_blocks=1)
+            self.stem = DCGANEncoder(m * in_chans, base_channels, num_blocks=1)
             self.stem_norm = nn.GroupNorm(1, base_channels)
-            self.body = DCGANEncoder(base_channels + state_channels, base_channels * 2, num_blocks - 1, norm, norm_first=True)
+            self.body = DCGANEncoder(base_channels + m * state_channels, base_channels * 2, num_blocks - 1, norm,
+                                     norm_first=True)
             hw = self.stem.feature_map_size(hw)
         else:
             self.stem = None
             self.stem_norm = None
             self.body = TimmEncoder(
-                backbone, in_chans + state_channels, norm="layer", timm_kwargs=backbone_kwargs, double_backward=True
+                backbone, m * (in_chans + state_channels), norm="layer", timm_kwargs=backbone_kwargs,
+                double_backward=True,
             )
         out = self.body.out_features
         map_size = self.body.feature_map_size(hw)
@@ -187,13 +203,16 @@ class SceneCompliantCritic(nn.Module):
         x = self.input_stack(batch, traj)
         history = batch.require("history", "history_valid", by=type(self).__name__)
         states = self.state_embed(history_features(*history).to(x.dtype))
+        if self.packing > 1:
+            x, states = pack(x, self.packing), pack(states, self.packing)
         if self.stem is not None:
             x = self.stem_norm(self.stem.forward_features(x))
         x = torch.cat((x, states[:, :, None, None].expand(-1, -1, *x.shape[2:])), dim=1)
         feats = self.body.forward_features(x)
         if self.head_type == "pool":
             feats = feats.mean(dim=(2, 3))
-        return self.head(feats).reshape(-1)
+        scores = self.head(feats).reshape(-1)
+        return scores if self.packing == 1 else unpack_scores(scores, traj.shape[0], self.packing)
 
 
 class TrajectoryCritic(nn.Module):
@@ -217,7 +236,12 @@ class TrajectoryCritic(nn.Module):
     same input scales as every zoo network.
 
     A head MLP (``head_hidden``, LeakyReLU 0.2, no normalization) maps the concatenation to the
-    score. ``forward(batch, traj [B, T, 2]) -> [B]``.
+    score.
+
+    ``packing`` (PacGAN, not in the paper; 1 = off): the encoder's inputs of ``m`` rows are concatenated (the
+    MLP's flattened history + trajectory, or the LSTM's per-step features: an ``m``-times wider input layer)
+    and so are their scene vectors; every row returns its pack's score (`scgan_zoo.models.packing`).
+    ``forward(batch, traj [B, T, 2]) -> [B]``.
     """
 
     def __init__(
@@ -238,8 +262,10 @@ class TrajectoryCritic(nn.Module):
         future_steps: int = FUTURE_STEPS,
         history_steps: int = HISTORY_STEPS,
         state_dim: int = STATE_DIM,
+        packing: int = 1,
     ) -> None:
         super().__init__()
+        self.packing = m = check_packing(type(self).__name__, packing)
         if scene_head not in ("full", "pool"):
             raise ValueError(f"TrajectoryCritic: scene_head must be 'full' or 'pool', got {scene_head!r}")
         self.geometry = RasterGeometry() if geometry is None else geometry
@@ -254,10 +280,10 @@ class TrajectoryCritic(nn.Module):
         if trajectory_encoder == "mlp":
             if not hidden:
                 raise ValueError("TrajectoryCritic: hidden needs at least one size for the mlp encoder")
-            self.encoder: nn.Module = mlp(history_feature_dim(history_steps, state_dim) + future_steps * 2, hidden)
+            self.encoder: nn.Module = mlp(m * (history_feature_dim(history_steps, state_dim) + future_steps * 2), hidden)
             embed = hidden[-1]
         else:
-            self.encoder = PlainLSTM(state_dim + 2, lstm_hidden)
+            self.encoder = PlainLSTM(m * (state_dim + 2), lstm_hidden)
             embed = lstm_hidden
         self.scene_net: nn.Module | None = None
         self.scene_head: nn.Module | None = None
@@ -273,7 +299,7 @@ class TrajectoryCritic(nn.Module):
             map_size = self.scene_net.feature_map_size(hw)
             if scene_head == "full":
                 self.scene_head = nn.Sequential(FullMapHead(scene_dim, map_size, scene_dim), nn.LeakyReLU(0.2))
-            embed += scene_dim
+            embed += m * scene_dim
         self.head = mlp(embed, head_hidden, 1)
 
     def scene_receptive_field(self) -> tuple[int, int] | None:
@@ -303,14 +329,20 @@ class TrajectoryCritic(nn.Module):
 
         Reads ``batch.history``, ``batch.history_valid`` and, with a scene CNN, ``batch.raster``."""
         _check_traj(type(self).__name__, traj, batch, self.future_steps)
+        m = self.packing
         if self.trajectory_encoder == "mlp":
             hist = history_features(*batch.require("history", "history_valid", by=type(self).__name__)).to(traj.dtype)
-            feats = self.encoder(torch.cat((hist, traj.flatten(1) / POSITION_SCALE), dim=1))
+            inputs = torch.cat((hist, traj.flatten(1) / POSITION_SCALE), dim=1)
+            feats = self.encoder(inputs if m == 1 else pack(inputs, m))
         else:
-            _, (feats, _) = self.encoder(self._sequence(batch, traj))
+            sequence = self._sequence(batch, traj)
+            if m > 1:  # [B, L, F] -> [B, F, L] so the features of a pack's rows are concatenated per step, and back
+                sequence = pack(sequence.transpose(1, 2), m).transpose(1, 2)
+            _, (feats, _) = self.encoder(sequence)
         if self.scene_net is not None:
             hw = (self.geometry.height, self.geometry.width) if self.scene_head is not None else None  # pooling: any size
             raster = _scene_raster(type(self).__name__, batch, self.raster_channels, hw)
             scene = self.scene_features(raster.to(traj.dtype))
-            feats = torch.cat((feats, scene), dim=1)
-        return self.head(feats).squeeze(1)
+            feats = torch.cat((feats, scene if m == 1 else pack(scene, m)), dim=1)
+        scores = self.head(feats).squeeze(1)
+        return scores if m == 1 else unpack_scores(scores, traj.shape[0], m)

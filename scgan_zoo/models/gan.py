@@ -73,6 +73,11 @@ class GANModel(nn.Module):
     def future_steps(self) -> int:
         return self.generator.future_steps
 
+    @property
+    def critic_packing(self) -> int:
+        """Rows the critic scores jointly (PacGAN, `scgan_zoo.models.packing`; 1 = each row alone)."""
+        return int(getattr(self.critic, "packing", 1))
+
     def forward(self, batch: Batch, num_samples: int = 1, noise: torch.Tensor | None = None) -> torch.Tensor:
         """``[B, K, T, 2]`` trajectories from the generator (see `TrajectoryGenerator.forward`)."""
         return self.generator(batch, num_samples=num_samples, noise=noise)
@@ -131,6 +136,9 @@ class SCGAN(GANModel):
         critic_future_stride: the critic rasterizes every n-th future point, ending at the last (1 = every
             point, the paper's; e.g. 10 for the AV2 benchmark's 60 points at 10 Hz: the 1 Hz points). Must
             divide the layout's future steps.
+        critic_packing: PacGAN packing (not in the paper; 1 = the paper's, off): the critic scores ``m`` rows of
+            a batch jointly, their input stacks and state embeddings concatenated along the channels
+            (`SceneCompliantCritic`'s ``packing``); the gradient penalty is then taken per pack.
         raster_channels: scene raster channels.
         time_layout: the data's `TimeLayout` (None: the data's via the command line, else the paper's);
             the critic sees ``future_steps / critic_future_stride`` points (one channel each with
@@ -160,6 +168,7 @@ class SCGAN(GANModel):
         critic_state_channels: int = 16,
         critic_head: Literal["full", "pool"] = "full",
         critic_future_stride: int = 1,
+        critic_packing: int = 1,
         raster_channels: int = 3,
         time_layout: TimeLayout | None = None,
     ) -> None:
@@ -184,6 +193,7 @@ class SCGAN(GANModel):
                 history_steps=layout.history_steps,
                 future_steps=layout.future_steps,
                 future_stride=critic_future_stride,
+                packing=critic_packing,
             ),
         )
         self.geometry = geometry
@@ -206,6 +216,7 @@ class BaselineGAN(GANModel):
         critic_scene_encoder: ``"dcgan"`` or a timm backbone name (``*concat_scene``).
         critic_scene_base_channels, critic_scene_num_blocks, critic_norm: the DCGAN scene encoder.
         critic_scene_head: ``"full"`` (default) or ``"pool"``, as `SCGAN`'s ``critic_head``.
+        critic_packing: PacGAN packing (not in the paper; 1 = off), as `SCGAN`'s (`TrajectoryCritic`'s ``packing``).
         raster_channels: scene raster channels.
         time_layout: the data's `TimeLayout`, as `SCGAN`'s.
     """
@@ -231,6 +242,7 @@ class BaselineGAN(GANModel):
         critic_scene_num_blocks: int = 5,
         critic_norm: Norm2d = "layer",
         critic_scene_head: Literal["full", "pool"] = "full",
+        critic_packing: int = 1,
         raster_channels: int = 3,
         time_layout: TimeLayout | None = None,
     ) -> None:
@@ -257,6 +269,7 @@ class BaselineGAN(GANModel):
                 scene_head=critic_scene_head,
                 history_steps=layout.history_steps,
                 future_steps=layout.future_steps,
+                packing=critic_packing,
             ),
         )
         self.critic_type = critic_type

@@ -23,7 +23,21 @@ Unobserved ground truth
 -----------------------
 The adversarial game (critic loss, gradient penalty, generator's adversarial term) is played on the
 actors whose 8 future points are all observed (per-sample weight 1, others 0). The variety loss uses
-every actor with at least one observed point, averaging its error over the observed points.
+every actor with at least one observed point, averaging its error over the observed points. With a packed
+critic (PacGAN, the model's ``critic_packing``) a pack counts when all its rows do (`losses.pack_weight`).
+
+Collapse diagnostics and remedies (not in the paper; off by default)
+--------------------------------------------------------------------
+``train/critic_grad_norm`` is the mean ``||dD/d traj||`` on the penalty's interpolates;
+``train/critic_grad_norm_fake`` the same on the generated trajectories of each generator step (the gradient the
+generator gets from the critic), read off that step's own backward pass by tensor hooks
+(`losses.score_gradient_norm`), so it costs nothing and changes no computation. ``val/z_sensitivity`` (and
+``test/``) is `ZSensitivity` over `Z_SENSITIVITY_SAMPLES` samples per actor from a noise draw of its own, outside
+the evaluation samples' random stream: how far the samples move per unit of noise distance (0 = the generator
+ignores z). The remedies are options whose defaults are the paper's: DSGAN's diversity-sensitive term
+(``diversity_loss_weight``, ``diversity_clip``) and PacGAN's packed critic (the model's ``critic_packing``: the
+penalty becomes `losses.packed_gradient_penalty`). With them off, training is bit-identical to the task without
+them (``benchmarks/train_hash.py``).
 
 Distributed training
 --------------------
@@ -40,8 +54,9 @@ across ranks like any other gradient.
 
 from __future__ import annotations
 
+import functools
 import logging
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, Literal
 
 import torch
@@ -50,8 +65,9 @@ from torch import Tensor, nn
 from torch.optim import Optimizer
 
 from scgan_zoo.batch import Batch
+from scgan_zoo.metrics import ZSensitivity
 from scgan_zoo.tasks import losses
-from scgan_zoo.tasks.base import ForecastTask
+from scgan_zoo.tasks.base import STAGES, ForecastTask
 from scgan_zoo.tasks.lightning_compat import (
     attached_trainer,
     not_counted_as_global_step,
@@ -60,8 +76,10 @@ from scgan_zoo.tasks.lightning_compat import (
 from scgan_zoo.tasks.randomness import seeded_rng, step_seed
 
 _COUNTERS_KEY = "trajectory_gan_counters"
+Z_SENSITIVITY_SAMPLES = 8
+"""Samples per actor of the validation/test ``z_sensitivity`` (28 pairs), drawn with a noise stream of their own."""
+_Z_SENSITIVITY_SEED = 1  # the evaluation samples use base seed 0 (`ForecastTask._eval_seed`)
 log = logging.getLogger(__name__)
-
 
 
 def wgan_gp_adam(params: Iterable[Any]) -> Optimizer:
@@ -105,6 +123,12 @@ class TrajectoryGAN(ForecastTask):
             ``gradient_penalty_weight: 0`` with it, as Social-GAN).
         generator_clip_norm: clip the generator's gradient norm to this before each step (Social-GAN's
             ``clipping_threshold_g``); None = no clipping.
+        diversity_loss_weight: weight (DSGAN's lambda) of the diversity-sensitive term `losses.diversity_loss` in
+            the generator loss (not in the paper; 0 = the paper's, off): ``-min(d_x / d_z, clip)`` over the pairs
+            of the step's samples of each actor (``variety_samples`` of them with the variety loss, else 2; the
+            adversarial term still scores sample 0), so that the samples move with z.
+        diversity_clip: DSGAN's tau, metres of mean point distance per unit of noise distance (compare
+            ``val/z_sensitivity``); None = no clip.
         leaderboard: also score the leaderboards' metrics in validation/test (`ForecastTask.configure_metrics`).
         compile_backend: ``torch.compile`` the generator and the critic's scores with this backend
             (``"inductor"``: torch's default; ``"aot_eager"``: no code generation, for checking); None = eager.
@@ -131,6 +155,8 @@ class TrajectoryGAN(ForecastTask):
         predict_samples: int = 20,
         adversarial_loss: Literal["wasserstein", "bce"] = "wasserstein",
         generator_clip_norm: float | None = None,
+        diversity_loss_weight: float = 0.0,
+        diversity_clip: float | None = None,
         leaderboard: bool = False,
         compile_backend: str | None = None,
         init_from: str | None = None,
@@ -142,8 +168,11 @@ class TrajectoryGAN(ForecastTask):
                              f"got {variety_loss_form!r}")
         if generator_clip_norm is not None and not generator_clip_norm > 0:
             raise ValueError(f"TrajectoryGAN: generator_clip_norm must be > 0 or None, got {generator_clip_norm}")
-        if gradient_penalty_weight < 0 or variety_loss_weight < 0:
-            raise ValueError("TrajectoryGAN: gradient_penalty_weight and variety_loss_weight must be >= 0")
+        if gradient_penalty_weight < 0 or variety_loss_weight < 0 or diversity_loss_weight < 0:
+            raise ValueError("TrajectoryGAN: gradient_penalty_weight, variety_loss_weight and diversity_loss_weight "
+                             "must be >= 0")
+        if diversity_clip is not None and not diversity_clip > 0:
+            raise ValueError(f"TrajectoryGAN: diversity_clip must be > 0 or None, got {diversity_clip}")
         # Dropped from the hparams outside LightningCLI: the optimizer callables (load_from_checkpoint then uses
         # the defaults, which only matters for training a loaded module; resuming restores optimizer states).
         super().__init__(model, model_kwargs, init_from=init_from, not_saved=("generator_optimizer", "critic_optimizer"), counts={
@@ -158,6 +187,7 @@ class TrajectoryGAN(ForecastTask):
         # config), kept in checkpoints so a resumed run continues the same random stream.
         self.train_seed = torch.initial_seed() % (1 << 62)
         self.configure_losses()
+        self.z_sensitivity = nn.ModuleDict({s: ZSensitivity() for s in STAGES})  # no checkpointed state
 
     # ------------------------------------------------------------------ hooks
     def completed_steps(self) -> int:
@@ -166,10 +196,13 @@ class TrajectoryGAN(ForecastTask):
 
     def configure_losses(self) -> None:
         """The loss functions (override to change the adversarial objective; the gradient penalty's must
-        take ``return_norm=True`` and then return ``(penalty, mean gradient norm)``, as `losses.gradient_penalty`)."""
+        take ``return_norm=True`` and then return ``(penalty, mean gradient norm)``, as `losses.gradient_penalty`;
+        with a packed critic it is `losses.packed_gradient_penalty`)."""
         bce = self.hparams.get("adversarial_loss", "wasserstein") == "bce"
         self.critic_loss_fn = losses.bce_critic_loss if bce else losses.critic_loss
-        self.gradient_penalty_fn = losses.gradient_penalty
+        packing = self._critic_packing()
+        self.gradient_penalty_fn = (losses.gradient_penalty if packing == 1
+                                    else functools.partial(losses.packed_gradient_penalty, packing=packing))
         self.generator_loss_fn = losses.bce_generator_loss if bce else losses.generator_loss
         self.variety_loss_fn = losses.VARIETY_LOSSES[self.hparams.get("variety_loss_form", "ade")]
 
@@ -244,18 +277,27 @@ class TrajectoryGAN(ForecastTask):
         return loss.detach()
 
     def generator_step(self, batch: Batch, optimizer: Any) -> Tensor:
-        """Minimise ``-E[D(fake)] (+ variety_loss_weight * variety loss)``; returns the (detached) loss."""
+        """Minimise ``-E[D(fake)] (+ variety_loss_weight * variety loss + diversity_loss_weight * diversity
+        loss)``; returns the (detached) loss."""
         real, weight = self._real_futures(batch)
         use_variety = self.hparams.variety_loss_weight > 0
         generator, critic = self._networks()
         self.toggle_optimizer(optimizer)
         try:
-            samples = generator(batch, num_samples=self.hparams.variety_samples if use_variety else 1)
-            adversarial = self.generator_loss_fn(critic(batch, samples[:, 0]), weight)
+            k = self.hparams.variety_samples if use_variety else 1
+            samples, noise = self._generator_samples(generator, batch, k)
+            fake = samples[:, 0]
+            fake_scores = critic(batch, fake)
+            fake_norm = self._watch_fake_gradient(fake, fake_scores)
+            adversarial = self.generator_loss_fn(fake_scores, weight)
             loss = adversarial
             if use_variety:
-                variety, _ = self.variety_loss_fn(samples, batch.future, batch.future_valid)
+                variety, _ = self.variety_loss_fn(samples if samples.shape[1] == k else samples[:, :k], batch.future,
+                                                  batch.future_valid)
                 loss = loss + self.hparams.variety_loss_weight * variety
+            if noise is not None:
+                diversity = losses.diversity_loss(samples, noise, self.hparams.get("diversity_clip"))
+                loss = loss + self.hparams.diversity_loss_weight * diversity
             self._check_finite("generator loss", loss)
             optimizer.zero_grad()
             self.manual_backward(loss)
@@ -271,7 +313,61 @@ class TrajectoryGAN(ForecastTask):
         self.log("train/generator_adversarial", adversarial.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         if use_variety:
             self.log("train/variety_loss", variety.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
+        if noise is not None:
+            self.log("train/diversity_loss", diversity.detach(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
+        self.log("train/critic_grad_norm_fake", fake_norm(), on_step=True, on_epoch=True, batch_size=B, sync_dist=True)
         return loss.detach()
+
+    # ------------------------------------------------ collapse remedies and diagnostics
+    def _generator_samples(self, generator: Any, batch: Batch, k: int) -> tuple[Tensor, Tensor | None]:
+        """The generator step's samples ``[B, K, T, 2]`` and, with the diversity term on, their noise
+        ``[B, K, Z]`` (then K = max(k, 2), drawn here so the term can read it; else None and K = k, drawn by the
+        generator as the paper's training does)."""
+        if not self.hparams.get("diversity_loss_weight", 0.0) > 0:
+            return generator(batch, num_samples=k), None
+        noise_dim = int(getattr(self.model.generator, "noise_dim", 0))
+        if noise_dim < 1:
+            raise ValueError("TrajectoryGAN: diversity_loss_weight > 0 needs a generator with noise (noise_dim >= 1)")
+        noise = torch.randn(len(batch), max(k, 2), noise_dim, device=self.device)
+        return generator(batch, noise=noise), noise
+
+    def _watch_fake_gradient(self, fake: Tensor, scores: Tensor) -> Callable[[], Tensor]:
+        """Hooks on the generator step's critic input ``fake [B, T, 2]`` and its scores ``[B]`` that keep their
+        gradients during that step's backward (a hook returning None changes nothing); returns a function giving,
+        after it, the mean ``||dD/d fake||`` over the rows (packs) the loss read (`losses.score_gradient_norm`;
+        0 before a backward or when no row counted). The variety and diversity terms read ``samples``, not
+        ``fake``, so the gradient reaching ``fake`` is the critic's alone."""
+        grads: dict[str, Tensor] = {}
+        if fake.requires_grad and scores.requires_grad:
+            fake.register_hook(lambda g: grads.__setitem__("fake", g.detach()))
+            scores.register_hook(lambda g: grads.__setitem__("scores", g.detach()))
+
+        def mean_norm() -> Tensor:
+            if len(grads) < 2:
+                return torch.zeros((), device=fake.device)
+            norm = losses.score_gradient_norm(grads["fake"], grads["scores"], self._critic_packing())
+            known = ~torch.isnan(norm)
+            return norm[known].mean() if bool(known.any()) else torch.zeros((), device=fake.device)
+
+        return mean_norm
+
+    def log_evaluation_extras(self, batch: Batch, stage: str) -> None:
+        """``<stage>/z_sensitivity``: `ZSensitivity` of `Z_SENSITIVITY_SAMPLES` samples per actor from a noise draw
+        of their own (under its own seed, so neither the evaluation samples' stream nor the global one moves);
+        not for a deterministic generator (``noise_dim`` 0)."""
+        noise_dim = int(getattr(self.model.generator, "noise_dim", 0))
+        if noise_dim < 1:
+            return
+        with seeded_rng(self.device, step_seed(_Z_SENSITIVITY_SEED, self.global_rank, 0)):
+            noise = torch.randn(len(batch), Z_SENSITIVITY_SAMPLES, noise_dim, device=self.device)
+        samples = self.model.generator(batch, noise=noise)
+        metric = self.z_sensitivity[stage]
+        metric.update(samples, noise)
+        self.log(f"{stage}/z_sensitivity", metric, on_step=False, on_epoch=True, batch_size=samples.shape[0])
+
+    def _critic_packing(self) -> int:
+        """Rows the critic scores jointly (PacGAN; the critic's ``packing``, 1 without one)."""
+        return int(getattr(self.model.critic, "packing", 1))
 
     def _broadcast_buffers(self) -> None:
         """Give every rank rank 0's buffers (BatchNorm running statistics) after each step, as DDP's
@@ -294,12 +390,14 @@ class TrajectoryGAN(ForecastTask):
             self.__dict__["_compiled_networks"] = compiled
         return compiled
 
-    @staticmethod
-    def _real_futures(batch: Batch) -> tuple[Tensor, Tensor]:
-        """Ground truth ``[B, T, 2]`` (unobserved points zeroed) and the adversarial weight ``[B]``."""
+    def _real_futures(self, batch: Batch) -> tuple[Tensor, Tensor]:
+        """Ground truth ``[B, T, 2]`` (unobserved points zeroed) and the adversarial weight ``[B]`` (per pack with
+        a packed critic, `losses.pack_weight`)."""
         future, valid = batch.require("future", "future_valid", by="TrajectoryGAN training")
         real = torch.where(valid[..., None], future, torch.zeros_like(future))
-        return real, valid.all(dim=-1).to(real.dtype)
+        weight = valid.all(dim=-1).to(real.dtype)
+        packing = self._critic_packing()
+        return real, weight if packing == 1 else losses.pack_weight(weight, packing)
 
     def _check_finite(self, name: str, loss: Tensor) -> None:
         finite = bool(torch.isfinite(loss).all())

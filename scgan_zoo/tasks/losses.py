@@ -1,5 +1,6 @@
 """Losses of the GAN task (WGAN-GP, Gulrajani et al. 2017; the standard GAN loss and the variety loss as
-Social-GAN, Gupta et al. 2018, trains them) as plain functions.
+Social-GAN, Gupta et al. 2018, trains them; PacGAN's per-pack gradient penalty, Lin et al. 2018; DSGAN's
+diversity-sensitive term, Yang et al. 2019) as plain functions.
 
 Every function takes an optional per-sample ``weight [B]`` (1 = use the sample, 0 = ignore it) and
 averages with `weighted_mean`, so a batch whose samples are partly unusable (e.g. a ground-truth future
@@ -9,11 +10,15 @@ which keeps every DDP rank running the same backward passes.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+
+from scgan_zoo.metrics.functional.displacement import pairwise_sample_distances
+from scgan_zoo.models.packing import complete_rows
 
 
 def weighted_mean(values: Tensor, weight: Tensor | None = None) -> Tensor:
@@ -97,6 +102,115 @@ def gradient_penalty(
     if return_norm:
         return penalty, weighted_mean(norm.detach(), weight)
     return penalty
+
+
+def pack_weight(weight: Tensor, packing: int) -> Tensor:
+    """Per row, the smallest weight of its pack (`scgan_zoo.models.packing`: rows ``p*m .. p*m + m - 1``), 0 in
+    an incomplete last pack: a pack counts only when all its members do. ``weight [B]`` -> ``[B]``.
+
+    >>> pack_weight(torch.tensor([1.0, 0.0, 1.0, 1.0, 1.0]), 2)
+    tensor([0., 0., 1., 1., 0.])
+    """
+    if packing == 1:
+        return weight
+    B = weight.shape[0]
+    full = (B // packing) * packing
+    per_pack = weight[:full].reshape(-1, packing).amin(dim=1).repeat_interleave(packing)
+    return torch.cat((per_pack, torch.zeros_like(weight[full:])))
+
+
+def _pack_rows(values: Tensor, packing: int) -> Tensor:
+    """``[B, ...]`` -> the complete packs' rows flattened per pack, ``[B // packing, packing * ...]``."""
+    full = (values.shape[0] // packing) * packing
+    return values[:full].reshape(full // packing, packing * math.prod(values.shape[1:]))
+
+
+def packed_gradient_penalty(
+    critic: Callable[[Tensor], Tensor],
+    real: Tensor,
+    fake: Tensor,
+    weight: Tensor | None = None,
+    epsilon: Tensor | None = None,
+    return_norm: bool = False,
+    *,
+    packing: int,
+) -> Tensor | tuple[Tensor, Tensor]:
+    """PacGAN's WGAN-GP penalty for a packed critic (`scgan_zoo.models.packing`: every row carries the score of its
+    pack of ``packing`` consecutive rows): per pack ``p``, ``(||grad D_p(o~_p)||_2 - 1)^2`` with one ``eps`` per
+    pack, the gradient w.r.t. all ``packing * T * 2`` coordinates of the pack, and the pack's weight the smallest
+    of its rows' (`pack_weight`); an incomplete last pack is left out. Arguments and result as
+    `gradient_penalty` (``epsilon [B]`` then holds each pack's value on its rows); ``packing = 1`` is exactly
+    `gradient_penalty`.
+    """
+    if packing == 1:
+        return gradient_penalty(critic, real, fake, weight, epsilon, return_norm)
+    if real.shape != fake.shape:
+        raise ValueError(f"packed_gradient_penalty: real {tuple(real.shape)} and fake {tuple(fake.shape)} differ")
+    B = real.shape[0]
+    if epsilon is None:
+        epsilon = torch.rand(-(-B // packing), device=real.device, dtype=real.dtype).repeat_interleave(packing)[:B]
+    eps = epsilon.to(real.dtype).view(B, *([1] * (real.dim() - 1)))
+    interpolate = (eps * real.detach() + (1.0 - eps) * fake.detach()).requires_grad_(True)
+    with torch.enable_grad():
+        # each complete pack's score once (its m rows all carry it), the incomplete pack's not at all
+        scores = critic(interpolate) * complete_rows(B, packing, real.device).to(real.dtype) / packing
+        (grad,) = torch.autograd.grad(scores.sum(), interpolate, create_graph=True)
+    norm = torch.linalg.vector_norm(_pack_rows(grad, packing), ord=2, dim=1)  # [B // packing]
+    weight = torch.ones(B, device=real.device, dtype=real.dtype) if weight is None else weight
+    weight = _pack_rows(pack_weight(weight, packing), packing)[:, 0]
+    penalty = weighted_mean((norm - 1.0) ** 2, weight)
+    if return_norm:
+        return penalty, weighted_mean(norm.detach(), weight)
+    return penalty
+
+
+def score_gradient_norm(traj_grad: Tensor, score_grad: Tensor, packing: int = 1) -> Tensor:
+    """Per row ``||dD/d traj||_2``, recovered from the backward pass of a loss ``L = sum_r l_r(D_r)``.
+
+    ``traj_grad [B, T, 2]`` is ``dL/d traj`` (through the critic only) and ``score_grad [B]`` is ``dL/dD_r``; for a
+    row scored alone ``dL/d traj_r = (dL/dD_r) dD_r/d traj_r``, so the norm is ``||traj_grad_r|| / |score_grad_r|``.
+    With ``packing = m`` the rows of a pack share the score ``D_p``, ``dL/d traj_r = (sum_{r' in p} dL/dD_r')
+    dD_p/d traj_r``, and the norm is the pack's, over its ``m * T * 2`` coordinates. Returns the norms ``[P]`` of
+    the complete packs (``P = B`` without packing); NaN where the loss did not depend on the score (weight 0).
+
+    >>> traj_grad = torch.tensor([[[0.3, 0.4]], [[0.0, 0.0]]])  # dL/d traj = -0.1 * dD/d traj, weight 0 for row 1
+    >>> score_gradient_norm(traj_grad, torch.tensor([-0.1, 0.0]))
+    tensor([5., nan])
+    """
+    g = _pack_rows(score_grad, packing).sum(dim=1)
+    norm = torch.linalg.vector_norm(_pack_rows(traj_grad, packing), ord=2, dim=1)
+    return torch.where(g != 0, norm / g.abs().clamp_min(torch.finfo(g.dtype).tiny), torch.nan)
+
+
+def diversity_loss(samples: Tensor, noise: Tensor, clip: float | None = None) -> Tensor:
+    """DSGAN's diversity-sensitive term (Yang et al. 2019, eq. 2) as a loss to be minimised by the generator:
+
+    ``-mean_{actors, pairs i < j} min(d_x(i, j) / d_z(i, j), clip)``
+
+    with ``d_x`` the mean over the T points of the distance between two samples of the same actor (metres) and
+    ``d_z`` their noises' Euclidean distance (`pairwise_sample_distances`). Maximising the ratio makes the samples
+    move with z; the clip (``tau``, metres per unit of noise distance; None = no clip) stops the push once they
+    do, so the term cannot pull the samples apart beyond what the adversarial term accepts. Its weight (DSGAN's
+    lambda) is the caller's.
+
+    Args:
+        samples: ``[B, K, T, 2]``, K >= 2 samples per actor; gradients flow into every one.
+        noise: ``[B, K, Z]`` their noise.
+        clip: ``tau`` > 0, or None.
+
+    >>> samples = torch.zeros(1, 2, 8, 2)
+    >>> samples[0, 1] = torch.tensor([3.0, 4.0])  # 5 m apart at every point
+    >>> noise = torch.tensor([[[0.0, 0.0], [2.0, 0.0]]])  # noises 2 apart
+    >>> diversity_loss(samples, noise), diversity_loss(samples, noise, clip=1.0)
+    (tensor(-2.5000), tensor(-1.))
+    """
+    if clip is not None and not clip > 0:
+        raise ValueError(f"diversity_loss: clip must be > 0 or None, got {clip}")
+    d_x, d_z = pairwise_sample_distances(samples, noise)
+    ratio = d_x / d_z.clamp_min(torch.finfo(d_x.dtype).eps)
+    if clip is not None:
+        ratio = ratio.clamp_max(clip)
+    return -ratio.mean()
 
 
 def displacement_error(pred: Tensor, target: Tensor, valid: Tensor) -> Tensor:

@@ -6,7 +6,8 @@ weighted modes), `modes` (`samples_to_modes`: a generator's samples as those wei
 the distribution oracle), `interpret` (the INTERPRET challenge's). One public function per metric:
 `displacement_error`, `mean_offroad_distance`, `offroad_false_positive_rate`, `forecasting_metrics`
 (minADE/minFDE/miss rate/brier-minFDE together), `oracle_coverage`, `oracle_precision`,
-`oracle_displacement_error`, `interpret_metrics` (minADE/minFDE/the INTERPRET miss rate).
+`oracle_displacement_error`, `interpret_metrics` (minADE/minFDE/the INTERPRET miss rate), `z_sensitivity` (the
+generator's sensitivity to its noise, a collapse diagnostic).
 
 Each metric has an ``_update`` function that turns one batch into additive statistics
 (``sum``, ``count``) and a ``_compute`` function that turns the accumulated statistics into the
@@ -44,7 +45,12 @@ metrics). Two ways to get the distance from a point to the region (0 inside):
 
 from scgan_zoo.batch import BoundaryRefinement  # the fast path's kink data, as a batch carries it
 from scgan_zoo.metrics.functional._common import OverSamples, Path, Point
-from scgan_zoo.metrics.functional.displacement import displacement_error, displacement_errors
+from scgan_zoo.metrics.functional.displacement import (
+    displacement_error,
+    displacement_errors,
+    pairwise_sample_distances,
+    z_sensitivity,
+)
 from scgan_zoo.metrics.functional.forecasting import forecasting_metrics, top_k_modes
 from scgan_zoo.metrics.functional.interpret import interpret_metrics, longitudinal_threshold
 from scgan_zoo.metrics.functional.modes import ModeMethod, samples_to_modes
@@ -89,7 +95,9 @@ __all__ = [
     "oracle_displacement_error",
     "oracle_matches",
     "oracle_precision",
+    "pairwise_sample_distances",
     "samples_to_modes",
     "segment_distance",
     "top_k_modes",
+    "z_sensitivity",
 ]

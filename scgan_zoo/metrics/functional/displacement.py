@@ -1,4 +1,5 @@
-"""Displacement errors: ADE / FDE, mean@K and min@K, and the samples' spread.
+"""Displacement errors: ADE / FDE, mean@K and min@K, and the samples' spread; the generator's sensitivity to its
+noise (`z_sensitivity`, a mode-collapse diagnostic).
 
 >>> preds = torch.tensor([[[[1.0, 0.0], [2.0, 0.0]], [[0.0, 3.0], [0.0, 4.0]]]])  # [B=1, K=2, T=2, 2]
 >>> target = torch.zeros(1, 2, 2)
@@ -98,3 +99,49 @@ def window_min_displacement_error(
     _, group = torch.unique(windows, return_inverse=True)
     sums = errors.new_zeros(int(group.max()) + 1, errors.shape[1]).index_add_(0, group, errors)  # [W, K]
     return sums.amin(dim=1).sum(), torch.tensor(len(windows), dtype=torch.int64, device=errors.device)
+
+
+def pairwise_sample_distances(samples: Tensor, noise: Tensor) -> tuple[Tensor, Tensor]:
+    """The distances between every two samples of an actor and between their noises.
+
+    For samples ``i < j`` of an actor: ``d_x = mean_t ||x_i,t - x_j,t||_2`` (metres, the mean over the T points)
+    and ``d_z = ||z_i - z_j||_2`` (the noise vectors' Euclidean distance).
+
+    Args:
+        samples: ``[B, K, T, 2]`` generated trajectories, K >= 2.
+        noise: ``[B, K, Z]`` the noise each sample was generated from.
+
+    Returns ``(d_x, d_z)``, each ``[B, K (K - 1) / 2]``, pairs in the order of ``torch.triu_indices(K, K, 1)``.
+
+    >>> samples = torch.zeros(1, 2, 3, 2)
+    >>> samples[0, 1, 0] = torch.tensor([3.0, 0.0])  # one point 3 m off, the other two equal
+    >>> d_x, d_z = pairwise_sample_distances(samples, torch.tensor([[[0.0, 0.0], [3.0, 4.0]]]))
+    >>> d_x, d_z
+    (tensor([[1.]]), tensor([[5.]]))
+    """
+    if samples.ndim != 4 or samples.shape[-1] != 2 or samples.shape[1] < 2:
+        raise ValueError(f"samples must be [B, K >= 2, T, 2], got {tuple(samples.shape)}")
+    if noise.ndim != 3 or noise.shape[:2] != samples.shape[:2]:
+        raise ValueError(f"noise must be [B, K={samples.shape[1]}, Z] matching samples, got {tuple(noise.shape)}")
+    i, j = torch.triu_indices(samples.shape[1], samples.shape[1], 1, device=samples.device)
+    d_x = torch.linalg.vector_norm(samples[:, i] - samples[:, j], dim=-1).mean(dim=-1)
+    d_z = torch.linalg.vector_norm(noise[:, i] - noise[:, j], dim=-1).to(d_x.dtype)
+    return d_x, d_z
+
+
+def z_sensitivity(samples: Tensor, noise: Tensor) -> Tensor:
+    """Per actor, the generator's sensitivity to its noise: the mean pairwise distance of the samples divided by
+    the mean pairwise distance of their noises (`pairwise_sample_distances`; metres per unit of noise distance).
+
+    ``samples [B, K, T, 2]``, ``noise [B, K, Z]`` -> ``[B]``; 0 for a generator that ignores z (collapsed), NaN for
+    an actor whose noises are all equal.
+
+    >>> samples = torch.zeros(1, 2, 8, 2)
+    >>> samples[0, 1] = torch.tensor([3.0, 4.0])  # every point 5 m from sample 0's
+    >>> noise = torch.tensor([[[0.0, 0.0], [2.0, 0.0]]])  # the noises 2 apart
+    >>> z_sensitivity(samples, noise)
+    tensor([2.5000])
+    """
+    d_x, d_z = pairwise_sample_distances(samples, noise)
+    d_z = d_z.mean(dim=1)
+    return torch.where(d_z > 0, d_x.mean(dim=1) / d_z.clamp_min(torch.finfo(d_z.dtype).tiny), torch.nan)
