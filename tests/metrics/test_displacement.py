@@ -152,3 +152,31 @@ def test_window_convention_reads_the_windows_from_the_batch():
     assert m.compute().item() == pytest.approx(2.0)
     with pytest.raises(ValueError, match=r"meta\['window'\]"):
         m.batch_inputs(Batch(future=target, meta=[{}, {}]))
+
+
+def test_z_sensitivity_by_hand_and_as_a_metric() -> None:
+    from scgan_zoo.metrics import ZSensitivity, pairwise_sample_distances, z_sensitivity
+
+    # actor 0: samples 0 / (3, 0) / (0, 4) at every point (pairwise 3, 4, 5 m), noises pairwise 1, 2, sqrt 5
+    preds = torch.zeros(3, 3, 8, 2)
+    preds[0, 1], preds[0, 2] = torch.tensor([3.0, 0.0]), torch.tensor([0.0, 4.0])
+    noise = torch.zeros(3, 3, 2)
+    noise[0, 1], noise[0, 2] = torch.tensor([1.0, 0.0]), torch.tensor([0.0, 2.0])
+    # actor 1: one sample 2 m off at half of the points only (mean point distance 1 m), noises 4 apart
+    preds[1, 1, :4] = torch.tensor([2.0, 0.0])
+    noise[1, 1] = noise[1, 2] = torch.tensor([4.0, 0.0])
+    # actor 2: all noises equal -> undefined, left out of the metric
+    d_x, d_z = pairwise_sample_distances(preds, noise)
+    torch.testing.assert_close(d_x[0], torch.tensor([3.0, 4.0, 5.0]))
+    torch.testing.assert_close(d_z[0], torch.tensor([1.0, 2.0, math.sqrt(5.0)]))
+    torch.testing.assert_close(d_x[1], torch.tensor([1.0, 0.0, 1.0]))
+    ratio = z_sensitivity(preds, noise)
+    assert ratio[0].item() == pytest.approx(4.0 / ((3.0 + math.sqrt(5.0)) / 3))
+    assert ratio[1].item() == pytest.approx((2.0 / 3) / (8.0 / 3))
+    assert math.isnan(ratio[2].item())
+    metric = ZSensitivity()
+    metric.update(preds[:2], noise[:2])
+    metric.update(preds[2:], noise[2:])
+    assert metric.compute().item() == pytest.approx((ratio[0].item() + ratio[1].item()) / 2)
+    with pytest.raises(ValueError, match="K >= 2"):
+        z_sensitivity(preds[:, :1], noise[:, :1])

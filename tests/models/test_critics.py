@@ -324,3 +324,57 @@ def test_full_map_head_relates_far_apart_pixels(make_batch) -> None:
     raster = batch.raster.clone().requires_grad_(True)
     critic(replace(batch, raster=raster), batch.future).sum().backward()
     assert (raster.grad[0].abs().sum(dim=0) > 0).float().mean() > 0.9
+
+
+@pytest.mark.parametrize("name", ["sc_per_step", "sc_mnet", "mlp_concat_scene", "lstm_concat_scene"])
+def test_packed_critic_scores_each_pack_from_all_its_rows(name: str, make_batch) -> None:
+    """PacGAN packing: rows (0, 1), (2, 3) and (4, completed with row 0) are scored jointly; every row carries
+    its pack's score, which moves with each of the pack's trajectories and with no other row's."""
+    kwargs = dict(packing=2)
+    torch.manual_seed(0)
+    critic = {
+        "sc_per_step": lambda: sc_critic(**kwargs),
+        "sc_mnet": lambda: sc_critic(encoder="mobilenet", backbone="mobilenetv3_small_050", **kwargs),
+        "mlp_concat_scene": lambda: traj_critic(use_scene=True, **kwargs),
+        "lstm_concat_scene": lambda: traj_critic(trajectory_encoder="lstm", use_scene=True, **kwargs),
+    }[name]()
+    batch = make_batch(5)
+    traj = torch.randn(5, FUTURE_STEPS, 2) * 3.0
+    scores = critic(batch, traj)
+    assert scores.shape == (5,)
+    assert scores[0] == scores[1] and scores[2] == scores[3] and scores[1] != scores[2]
+    for row, moved in [(1, {0, 1}), (3, {2, 3}), (0, {0, 1, 4})]:
+        changed = traj.clone()
+        changed[row] += 1.5
+        diff = (critic(batch, changed) - scores).abs() > 1e-7
+        assert {i for i in range(5) if diff[i]} == moved, row
+
+
+def test_packed_sc_critic_sees_each_rows_input_stack_side_by_side(make_batch) -> None:
+    """The stem's input is ``[packs, m * in_chans, H, W]``: pack p's channel block j is row ``p*m + j``'s own input
+    stack (scene + occupancy), and the body sees ``m`` state embeddings; with ``packing=1`` the shapes are the
+    unpacked critic's."""
+    torch.manual_seed(0)
+    plain, packed = sc_critic(), sc_critic(packing=3)
+    assert packed.stem.blocks[0].weight.shape[1] == 3 * plain.stem.blocks[0].weight.shape[1] == 3 * plain.in_chans
+    assert packed.body.blocks[0].weight.shape[1] == plain.body.blocks[0].weight.shape[1] + 2 * 4  # 2 more x 4 states
+    assert [p.shape for p in sc_critic().parameters()] == [p.shape for p in sc_critic(packing=1).parameters()]
+    seen = []
+    packed.stem.blocks[0].register_forward_hook(lambda module, args, out: seen.append(args[0].detach()))  # 1st conv
+    batch, traj = make_batch(7), torch.randn(7, FUTURE_STEPS, 2) * 3.0
+    packed(batch, traj)
+    stem_input = seen[0]
+    C = plain.in_chans
+    assert stem_input.shape == (3, 3 * C, TINY_RASTER.height, TINY_RASTER.width)
+    rows = packed.input_stack(batch, traj)  # [7, C, H, W]
+    for p in range(3):
+        for j in range(3):
+            row = (3 * p + j) % 7  # the last pack completed with rows 0 and 1
+            torch.testing.assert_close(stem_input[p, j * C:(j + 1) * C], rows[row], rtol=0, atol=0)
+
+
+def test_packing_must_be_a_positive_integer() -> None:
+    with pytest.raises(ValueError, match="packing"):
+        sc_critic(packing=0)
+    with pytest.raises(ValueError, match="packing"):
+        traj_critic(packing=1.5)

@@ -159,3 +159,17 @@ def test_models_read_the_loaders_uint8_raster_as_its_float_twin(name: str) -> No
         torch.testing.assert_close(a, b, rtol=0, atol=0)
         traj = a[:, 0]
         torch.testing.assert_close(net.critic(loader_batch, traj), net.critic(float_batch, traj), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("name", ["scgan", "scgan_mnet", "gan_concat_scene", "gan_lstm_no_scene"])
+def test_critic_packing_is_a_model_argument_off_by_default(name: str, make_batch) -> None:
+    torch.manual_seed(0)
+    plain = create_model(name, **tiny_kwargs(name))
+    assert plain.critic_packing == plain.critic.packing == 1  # the paper's: each row scored alone
+    torch.manual_seed(0)
+    same = create_model(name, **tiny_kwargs(name), critic_packing=1)
+    assert all(torch.equal(a, b) for a, b in zip(plain.state_dict().values(), same.state_dict().values(), strict=True))
+    model = create_model(name, **tiny_kwargs(name), critic_packing=3)
+    assert model.critic_packing == model.critic.packing == 3
+    scores = model.critic(make_batch(6), torch.zeros(6, model.future_steps, 2))
+    assert scores.shape == (6,) and scores[0] == scores[2] and scores[3] == scores[5]

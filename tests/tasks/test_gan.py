@@ -179,7 +179,7 @@ def test_validation_and_test_log_paper_metrics_and_fit_prints_table(capsys: pyte
     )
     t = trainer(max_steps=1, limit_val_batches=2)
     t.fit(task, loader(length=6), loader(length=4, seed=1))
-    names = set(paper_metrics().keys()) | {"min20_over_mean3"}
+    names = set(paper_metrics().keys()) | {"min20_over_mean3", "z_sensitivity"}
     assert {k[len("val/"):] for k in t.callback_metrics if k.startswith("val/")} == names
     ratio = t.callback_metrics["val/l2_min20_avg"] / t.callback_metrics["val/l2_mean3_avg"]
     torch.testing.assert_close(t.callback_metrics["val/min20_over_mean3"], ratio)
@@ -196,7 +196,8 @@ def test_validation_and_test_log_paper_metrics_and_fit_prints_table(capsys: pyte
 
 @pytest.mark.parametrize(
     ("name", "kwargs"),
-    [("scgan", TINY_SCGAN), ("gan_lstm_concat_scene", TINY_BASELINE), ("social_gan", TINY_SOCIAL_GAN)],
+    [("scgan", TINY_SCGAN), ("gan_lstm_concat_scene", TINY_BASELINE), ("social_gan", TINY_SOCIAL_GAN),
+     ("scgan", {**TINY_SCGAN, "critic_packing": 2}), ("gan_lstm_concat_scene", {**TINY_BASELINE, "critic_packing": 2})],
 )
 def test_zoo_gans_train_one_generator_step(name: str, kwargs: dict) -> None:
     pl.seed_everything(0)

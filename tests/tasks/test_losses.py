@@ -12,8 +12,12 @@ from scgan_zoo.tasks.losses import (
     bce_generator_loss,
     critic_loss,
     displacement_error,
+    diversity_loss,
     generator_loss,
     gradient_penalty,
+    pack_weight,
+    packed_gradient_penalty,
+    score_gradient_norm,
     sgan_variety_loss,
     step_displacement_error,
     variety_loss,
@@ -204,3 +208,122 @@ def test_bce_losses_are_social_gans_with_label_noise() -> None:
     torch.manual_seed(0)
     assert bce_critic_loss(real, fake, w).item() == pytest.approx((bce(real[:1], u.item()) + bce(fake[:1], 0.0)).item(),
                                                                    rel=1e-5)
+
+
+def _three_samples() -> tuple[torch.Tensor, torch.Tensor]:
+    """One actor, samples 0 / (3, 0) / (0, 4) at every point (pairwise 3, 4, 5 m) and noises (0, 0), (1, 0),
+    (0, 2) (pairwise 1, 2, sqrt 5)."""
+    samples = torch.zeros(1, 3, 8, 2)
+    samples[0, 1] = torch.tensor([3.0, 0.0])
+    samples[0, 2] = torch.tensor([0.0, 4.0])
+    noise = torch.tensor([[[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]]])
+    return samples, noise
+
+
+def test_diversity_loss_is_the_clipped_distance_ratio_by_hand() -> None:
+    samples, noise = _three_samples()
+    ratios = [3.0 / 1.0, 4.0 / 2.0, 5.0 / math.sqrt(5.0)]  # pairs (0, 1), (0, 2), (1, 2)
+    assert diversity_loss(samples, noise).item() == pytest.approx(-sum(ratios) / 3)
+    assert diversity_loss(samples, noise, clip=2.1).item() == pytest.approx(-(2.1 + 2.0 + 2.1) / 3)
+    samples.requires_grad_(True)
+    diversity_loss(samples, noise, clip=2.1).backward()
+    # Only the pair under the clip, (0, 2), pushes: d/dx of -(1/3) * mean_t |x_2,t - x_0,t| / 2 on each point
+    # is -(1/3) * (1/8) * (1/2) * the unit vector from sample 0 to sample 2 (+y), and the opposite on sample 0;
+    # sample 1 is in clipped pairs only: no gradient. Minimising the loss moves the samples apart.
+    g = 1.0 / 3 / 8 / 2
+    torch.testing.assert_close(samples.grad[0, 2], torch.tensor([0.0, -g]).expand(8, 2))
+    torch.testing.assert_close(samples.grad[0, 0], torch.tensor([0.0, g]).expand(8, 2))
+    assert samples.grad[0, 1].abs().max().item() == 0.0
+    with pytest.raises(ValueError, match="clip"):
+        diversity_loss(samples, noise, clip=0.0)
+
+
+def test_pack_weight_counts_a_pack_when_all_its_rows_count() -> None:
+    w = torch.tensor([1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0])
+    assert pack_weight(w, 1) is w
+    assert pack_weight(w, 2).tolist() == [1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0]
+    assert pack_weight(w, 3).tolist() == [1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+
+
+def _linear_packed_critic(a: torch.Tensor, packing: int):
+    """Pack score ``a . (the pack's rows flattened)``, every row carrying its pack's score (rows of an incomplete
+    last pack: that of the pack completed with the first rows, as `scgan_zoo.models.packing`)."""
+    from scgan_zoo.models.packing import pack, unpack_scores
+
+    def critic(traj: torch.Tensor) -> torch.Tensor:
+        return unpack_scores(pack(traj.flatten(1), packing) @ a, traj.shape[0], packing)
+
+    return critic
+
+
+def test_packed_gradient_penalty_of_a_linear_critic_by_hand() -> None:
+    torch.manual_seed(0)
+    a = torch.randn(2 * 8 * 2)
+    a = a / a.norm() * 3.0  # the pack's gradient norm is 3 everywhere; each row's half of it is not
+    real, fake = torch.randn(5, 8, 2), torch.randn(5, 8, 2)
+    critic = _linear_packed_critic(a, 2)
+    gp, norm = packed_gradient_penalty(critic, real, fake, packing=2, return_norm=True)
+    assert gp.item() == pytest.approx((3.0 - 1.0) ** 2, rel=1e-5)
+    assert norm.item() == pytest.approx(3.0, rel=1e-5)
+    # the unpacked penalty on the same critic takes per-row norms: 2 * ||a's half|| (each row carries the pack's
+    # score twice over the pack), not the pack's norm
+    unpacked = gradient_penalty(critic, real[:4], fake[:4])
+    rows = [2 * a[:16].norm().item(), 2 * a[16:].norm().item()]
+    assert unpacked.item() == pytest.approx(((rows[0] - 1) ** 2 + (rows[1] - 1) ** 2) / 2, rel=1e-5)
+    # one eps per pack: real 1, fake 0 -> the interpolate is eps itself
+    seen = []
+    packed_gradient_penalty(lambda o: seen.append(o.detach()) or critic(o), torch.ones(5, 8, 2), torch.zeros(5, 8, 2),
+                            packing=2)
+    eps = seen[0][:, 0, 0]
+    assert eps[0] == eps[1] and eps[2] == eps[3] and eps[1] != eps[2]
+    # a pack with an unusable row (weight 0) is left out; no complete pack: 0
+    w = torch.tensor([1.0, 0.0, 1.0, 1.0, 1.0])
+    assert packed_gradient_penalty(critic, real, fake, w, packing=2).item() == pytest.approx(4.0, rel=1e-5)
+    assert packed_gradient_penalty(critic, real[:1], fake[:1], packing=2).item() == 0.0
+    # packing 1 is the WGAN-GP penalty itself (the same random draw)
+    torch.manual_seed(1)
+    one = packed_gradient_penalty(_linear_packed_critic(a[:16], 1), real, fake, packing=1)
+    torch.manual_seed(1)
+    assert torch.equal(one, gradient_penalty(_linear_packed_critic(a[:16], 1), real, fake))
+
+
+def test_packed_gradient_penalty_of_the_sc_critic_against_a_naive_loop(make_batch) -> None:
+    """The zoo's packed SC critic: per complete pack, (||d D_p / d (its 2 rows)|| - 1)^2 from its own backward
+    pass, weighted by the pack's weight; the incomplete pack (row 4) out."""
+    from tests.models.test_critics import sc_critic
+
+    torch.manual_seed(0)
+    critic = sc_critic(packing=2)
+    batch = make_batch(5)
+    real, fake = torch.randn(5, 8, 2) * 5, torch.randn(5, 8, 2) * 5
+    eps = torch.tensor([0.2, 0.2, 0.7, 0.7, 0.4])
+    w = torch.tensor([1.0, 1.0, 1.0, 1.0, 1.0])
+    got, got_norm = packed_gradient_penalty(lambda o: critic(batch, o), real, fake, w, eps, return_norm=True, packing=2)
+    inter = (eps.view(5, 1, 1) * real + (1 - eps.view(5, 1, 1)) * fake).requires_grad_(True)
+    norms = []
+    for p in range(2):
+        (g,) = torch.autograd.grad(critic(batch, inter)[2 * p], inter)
+        assert g[[i for i in range(5) if i // 2 != p]].abs().max() == 0  # other rows do not move pack p's score
+        norms.append(torch.linalg.vector_norm(g[2 * p:2 * p + 2]).item())
+    assert got.item() == pytest.approx(sum((n - 1) ** 2 for n in norms) / 2, rel=1e-5)
+    assert got_norm.item() == pytest.approx(sum(norms) / 2, rel=1e-5)
+    w[3] = 0.0  # pack (2, 3) out
+    assert packed_gradient_penalty(lambda o: critic(batch, o), real, fake, w, eps, packing=2).item() == pytest.approx(
+        (norms[0] - 1) ** 2, rel=1e-5)
+
+
+@pytest.mark.parametrize("packing", [1, 2])
+def test_score_gradient_norm_recovers_the_critic_gradient_from_the_loss_backward(packing: int) -> None:
+    torch.manual_seed(0)
+    a = torch.randn(packing * 8 * 2)
+    fake = torch.randn(5, 8, 2, requires_grad=True)
+    scores = _linear_packed_critic(a, packing)(fake)
+    scores.retain_grad()
+    w = torch.tensor([1.0, 1.0, 1.0, 1.0, 0.0])
+    bce_critic_loss(torch.zeros(5), scores, pack_weight(w, packing)).backward()  # a loss not linear in the score
+    norms = score_gradient_norm(fake.grad, scores.grad, packing)
+    assert norms.shape == (5 // packing,)
+    expected = a.norm().item()
+    assert norms[: 4 // packing].tolist() == pytest.approx([expected] * (4 // packing), rel=1e-5)
+    if packing == 1:
+        assert math.isnan(norms[4].item())  # weight 0: the loss did not read that score
