@@ -51,6 +51,7 @@ model:
         critic_state_channels: 8
         critic_head: full                # DCGAN: one conv over the whole last map
         critic_future_stride: 5          # the critic sees the 2 Hz points (6 of the 30)
+        critic_packing: 1                # not in the paper: PacGAN, m rows scored jointly (1: off)
     generator_optimizer:
       class_path: torch.optim.Adam
       init_args:
@@ -67,6 +68,8 @@ model:
     variety_samples: 3
     eval_samples: 20
     predict_samples: 20
+    diversity_loss_weight: 0.0     # not in the paper: DSGAN's diversity term (0: off)
+    diversity_clip: null           # its clip tau (null: none)
     leaderboard: true            # also minADE/minFDE/MR/brier-minFDE at K = 1, 6 in validation/test
 data:
   root: data/interaction

@@ -53,6 +53,7 @@ model:
         critic_scene_num_blocks: 5
         critic_norm: layer
         critic_scene_head: full          # DCGAN: one conv over the whole last map
+        critic_packing: 1                # not in the paper: PacGAN, m rows scored jointly (1: off)
         raster_channels: 3
         time_layout: null        # the time layout: null = the data's (data section or manifest)
     generator_optimizer:
@@ -71,6 +72,8 @@ model:
     variety_samples: 3
     eval_samples: 20
     predict_samples: 20
+    diversity_loss_weight: 0.0     # not in the paper: DSGAN's diversity term (0: off)
+    diversity_clip: null           # its clip tau (null: none)
 data:
   root: data/synth
   batch_size: 64

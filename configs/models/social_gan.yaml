@@ -63,6 +63,8 @@ model:
     variety_samples: 20
     eval_samples: 20
     predict_samples: 20
+    diversity_loss_weight: 0.0     # not in the paper: DSGAN's diversity term (0: off)
+    diversity_clip: null           # its clip tau (null: none)
 data:
   root: data/synth
   batch_size: 64
