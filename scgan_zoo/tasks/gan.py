@@ -346,8 +346,7 @@ class TrajectoryGAN(ForecastTask):
             if len(grads) < 2:
                 return torch.zeros((), device=fake.device)
             norm = losses.score_gradient_norm(grads["fake"], grads["scores"], self._critic_packing())
-            known = ~torch.isnan(norm)
-            return norm[known].mean() if bool(known.any()) else torch.zeros((), device=fake.device)
+            return torch.nan_to_num(torch.nanmean(norm), nan=0.0)  # no host sync: NaN = a row the loss ignored
 
         return mean_norm
 
