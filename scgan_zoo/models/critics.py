@@ -13,6 +13,14 @@ each one uses is stated in its docstring.
 Both split a call into ``condition(batch)`` (what does not depend on the trajectory) and ``score(condition,
 traj)``, so a training step computes the batch's part once for its real, fake and interpolated trajectories
 (`critic_scorer`); ``forward`` is the two in one and gives the same scores to float rounding.
+
+Both take ``packing`` (PacGAN, `scgan_zoo.models.packing`; not in the paper, 1 = the paper's): ``m`` rows
+scored jointly, their inputs concatenated at the critic's first layer (PacGAN's choice: only the input layer
+widens), every row returning its pack's score. With ``packing=1`` the network and its forward pass are exactly
+the unpacked ones (no extra operation). A packed critic (``packing > 1``) has no condition/score split: its
+``forward`` is the per-call path (the stacked inputs packed, then the network), `critic_scorer` calls it once per
+trajectory set, and ``condition`` / ``score`` raise. (The split's algebra holds per input channel, so a packed
+split is possible, but the per-call path is the packed critic as it was written and tested.)
 """
 
 from __future__ import annotations
@@ -39,6 +47,7 @@ from scgan_zoo.models.backbones import (
     scale_states,
 )
 from scgan_zoo.models.layers import PlainLSTM, mlp
+from scgan_zoo.models.packing import check_packing, pack, unpack_scores
 from scgan_zoo.models.rasterizer import TrajectoryRasterizer
 from scgan_zoo.schema import FUTURE_STEPS, HISTORY_STEPS, STATE_DIM
 
@@ -62,11 +71,12 @@ def critic_scorer(critic: nn.Module, batch: Batch) -> Callable[[torch.Tensor], t
 
     A critic with ``condition(batch)`` and ``score(condition, traj)`` (the zoo's) computes what does not depend
     on the trajectory once here, and scores any number of trajectory sets against it in one call; the scores
-    equal ``critic(batch, traj)`` for each set (the critics have no coupling between samples). Any other critic
-    is called once per set. Keep the scorer for the calls of one step only: the condition holds activations
+    equal ``critic(batch, traj)`` for each set (the critics have no coupling between samples). Any other critic,
+    and a packed one (``packing > 1``: its packs fuse rows at the first layer, so it keeps the per-call path), is
+    called once per set, so a pack never mixes rows of two sets. Keep the scorer for the calls of one step only: the condition holds activations
     (and their autograd graph) of the critic's current weights.
     """
-    if hasattr(critic, "condition") and hasattr(critic, "score"):
+    if hasattr(critic, "condition") and hasattr(critic, "score") and getattr(critic, "packing", 1) == 1:
         cond = critic.condition(batch)
         return lambda traj: critic.score(cond, traj)
 
@@ -76,6 +86,13 @@ def critic_scorer(critic: nn.Module, batch: Batch) -> Callable[[torch.Tensor], t
         return torch.stack([critic(batch, t) for t in traj.flatten(0, -4)]).reshape(traj.shape[:-2])
 
     return each
+
+
+def _check_unpacked(name: str, packing: int) -> None:
+    """`condition` / `score` are for an unpacked critic; a packed one is called per set (`critic_scorer`)."""
+    if packing != 1:
+        raise ValueError(f"{name}: condition/score are for packing 1 (got packing {packing}); call the packed critic "
+                         "per trajectory set (critic(batch, traj), as critic_scorer does)")
 
 
 def _scene_raster(name: str, batch: Batch, channels: int, hw: tuple[int, int] | None) -> torch.Tensor:
@@ -123,6 +140,12 @@ class SceneCompliantCritic(nn.Module):
     ``geometry`` is the scene raster's `RasterGeometry` (default: the paper's 300 x 300 at 0.2 m/px,
     origin (50, 150)); ``sigma`` the Gaussian's standard deviation in metres.
 
+    ``packing`` (PacGAN, not in the paper; 1 = off): the input stacks (scene + occupancy) of ``m`` rows are
+    concatenated along the channels and so are their state embeddings (the stem sees ``m * in_chans`` channels,
+    the state channels are ``m * state_channels``): each member's trajectory stays aligned with its own scene
+    raster, and from the first convolution on the critic can compare the members. The rest of the network is
+    unchanged; every row returns its pack's score (`scgan_zoo.models.packing`).
+
     ``forward(batch, traj [B, T, 2]) -> [B]``.
     """
 
@@ -145,8 +168,10 @@ class SceneCompliantCritic(nn.Module):
         history_steps: int = HISTORY_STEPS,
         state_dim: int = STATE_DIM,
         future_stride: int = 1,
+        packing: int = 1,
     ) -> None:
         super().__init__()
+        self.packing = m = check_packing(type(self).__name__, packing)
         if future_stride < 1 or future_steps % future_stride:
             raise ValueError(
                 f"SceneCompliantCritic: future_stride must be >= 1 and divide future_steps ({future_steps}) so the "
@@ -178,15 +203,17 @@ class SceneCompliantCritic(nn.Module):
         self.in_chans = in_chans
         hw = (geometry.height, geometry.width)
         if encoder == "dcgan":
-            self.stem = DCGANEncoder(in_chans, base_channels, num_blocks=1)
+            self.stem = DCGANEncoder(m * in_chans, base_channels, num_blocks=1)
             self.stem_norm = nn.GroupNorm(1, base_channels)
-            self.body = DCGANEncoder(base_channels + state_channels, base_channels * 2, num_blocks - 1, norm, norm_first=True)
+            self.body = DCGANEncoder(base_channels + m * state_channels, base_channels * 2, num_blocks - 1, norm,
+                                     norm_first=True)
             hw = self.stem.feature_map_size(hw)
         else:
             self.stem = None
             self.stem_norm = None
             self.body = TimmEncoder(
-                backbone, in_chans + state_channels, norm="layer", timm_kwargs=backbone_kwargs, double_backward=True
+                backbone, m * (in_chans + state_channels), norm="layer", timm_kwargs=backbone_kwargs,
+                double_backward=True,
             )
         out = self.body.out_features
         map_size = self.body.feature_map_size(hw)
@@ -224,7 +251,24 @@ class SceneCompliantCritic(nn.Module):
 
         Reads ``batch.history``, ``batch.history_valid`` and (``use_scene``) ``batch.raster``."""
         _check_traj(type(self).__name__, traj, batch, self.future_steps)
+        if self.packing > 1:
+            return self._packed_forward(batch, traj)
         return self.score(self.condition(batch), traj)
+
+    def _packed_forward(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
+        """``forward`` with ``packing > 1``: the stacked input and the state embeddings of each pack's rows
+        concatenated along the channels, then the network; scores ``[B]``, every row its pack's."""
+        x = self.input_stack(batch, traj)
+        history = batch.require("history", "history_valid", by=type(self).__name__)
+        states = self.state_embed(history_features(*history).to(x.dtype))
+        x, states = pack(x, self.packing), pack(states, self.packing)
+        if self.stem is not None:
+            x = self.stem_norm(self.stem.forward_features(x))
+        x = torch.cat((x, states[:, :, None, None].expand(-1, -1, *x.shape[2:])), dim=1)
+        feats = self.body.forward_features(x)
+        if self.head_type == "pool":
+            feats = feats.mean(dim=(2, 3))
+        return unpack_scores(self.head(feats).reshape(-1), traj.shape[0], self.packing)
 
     def condition(self, batch: Batch) -> dict[str, torch.Tensor]:
         """The batch's part of the score, independent of the trajectory (`score` takes it; `critic_scorer`).
@@ -234,8 +278,9 @@ class SceneCompliantCritic(nn.Module):
         (+ bias) and ``body_0(cat[x, tiled states]) = conv_x(x) + conv_states(tiled states)``. The scene's and
         the states' terms are computed here, once per batch: ``{"scene": [B | 1, C_stem, h, w],
         "states": [B, C_body, h', w']}``, biases included. The ``mobilenet`` encoder keeps the stacked input:
-        ``{"raster": [B, C, H, W] (use_scene), "states": [B, state_channels]}``.
+        ``{"raster": [B, C, H, W] (use_scene), "states": [B, state_channels]}``. Only for ``packing`` 1.
         """
+        _check_unpacked(type(self).__name__, self.packing)
         history = batch.require("history", "history_valid", by=type(self).__name__)
         states = self.state_embed(history_features(*history).to(self.state_embed.weight.dtype))
         raster = None
@@ -290,7 +335,8 @@ class SceneCompliantCritic(nn.Module):
 
     def score(self, cond: dict[str, torch.Tensor], traj: torch.Tensor) -> torch.Tensor:
         """Scores ``[..., B]`` of ``traj [..., B, T, 2]`` against a batch's `condition`; each set of ``B``
-        trajectories gets ``forward``'s scores (to float rounding)."""
+        trajectories gets ``forward``'s scores (to float rounding). Only for ``packing`` 1."""
+        _check_unpacked(type(self).__name__, self.packing)
         B = cond["states"].shape[0]
         _check_scored(type(self).__name__, traj, B, self.future_steps)
         lead = traj.shape[:-3]
@@ -335,7 +381,12 @@ class TrajectoryCritic(nn.Module):
     same input scales as every zoo network.
 
     A head MLP (``head_hidden``, LeakyReLU 0.2, no normalization) maps the concatenation to the
-    score. ``forward(batch, traj [B, T, 2]) -> [B]``.
+    score.
+
+    ``packing`` (PacGAN, not in the paper; 1 = off): the encoder's inputs of ``m`` rows are concatenated (the
+    MLP's flattened history + trajectory, or the LSTM's per-step features: an ``m``-times wider input layer)
+    and so are their scene vectors; every row returns its pack's score (`scgan_zoo.models.packing`).
+    ``forward(batch, traj [B, T, 2]) -> [B]``.
     """
 
     def __init__(
@@ -356,8 +407,10 @@ class TrajectoryCritic(nn.Module):
         future_steps: int = FUTURE_STEPS,
         history_steps: int = HISTORY_STEPS,
         state_dim: int = STATE_DIM,
+        packing: int = 1,
     ) -> None:
         super().__init__()
+        self.packing = m = check_packing(type(self).__name__, packing)
         if scene_head not in ("full", "pool"):
             raise ValueError(f"TrajectoryCritic: scene_head must be 'full' or 'pool', got {scene_head!r}")
         self.geometry = RasterGeometry() if geometry is None else geometry
@@ -372,10 +425,10 @@ class TrajectoryCritic(nn.Module):
         if trajectory_encoder == "mlp":
             if not hidden:
                 raise ValueError("TrajectoryCritic: hidden needs at least one size for the mlp encoder")
-            self.encoder: nn.Module = mlp(history_feature_dim(history_steps, state_dim) + future_steps * 2, hidden)
+            self.encoder: nn.Module = mlp(m * (history_feature_dim(history_steps, state_dim) + future_steps * 2), hidden)
             embed = hidden[-1]
         else:
-            self.encoder = PlainLSTM(state_dim + 2, lstm_hidden)
+            self.encoder = PlainLSTM(m * (state_dim + 2), lstm_hidden)
             embed = lstm_hidden
         self.scene_net: nn.Module | None = None
         self.scene_head: nn.Module | None = None
@@ -391,7 +444,7 @@ class TrajectoryCritic(nn.Module):
             map_size = self.scene_net.feature_map_size(hw)
             if scene_head == "full":
                 self.scene_head = nn.Sequential(FullMapHead(scene_dim, map_size, scene_dim), nn.LeakyReLU(0.2))
-            embed += scene_dim
+            embed += m * scene_dim
         self.head = mlp(embed, head_hidden, 1)
 
     def scene_receptive_field(self) -> tuple[int, int] | None:
@@ -426,12 +479,31 @@ class TrajectoryCritic(nn.Module):
 
         Reads ``batch.history``, ``batch.history_valid`` and, with a scene CNN, ``batch.raster``."""
         _check_traj(type(self).__name__, traj, batch, self.future_steps)
+        if self.packing > 1:
+            return self._packed_forward(batch, traj)
         return self.score(self.condition(batch), traj)
+
+    def _packed_forward(self, batch: Batch, traj: torch.Tensor) -> torch.Tensor:
+        """``forward`` with ``packing > 1``: the encoder's inputs of each pack's rows concatenated (per step for
+        the LSTM), and so are their scene vectors; scores ``[B]``, every row its pack's."""
+        m = self.packing
+        if self.trajectory_encoder == "mlp":
+            hist = history_features(*batch.require("history", "history_valid", by=type(self).__name__)).to(traj.dtype)
+            feats = self.encoder(pack(torch.cat((hist, traj.flatten(1) / POSITION_SCALE), dim=1), m))
+        else:
+            # [B, L, F] -> [B, F, L] so the features of a pack's rows are concatenated per step, and back
+            _, (feats, _) = self.encoder(pack(self._sequence(batch, traj).transpose(1, 2), m).transpose(1, 2))
+        if self.scene_net is not None:
+            hw = (self.geometry.height, self.geometry.width) if self.scene_head is not None else None  # pooling: any size
+            raster = _scene_raster(type(self).__name__, batch, self.raster_channels, hw)
+            feats = torch.cat((feats, pack(self.scene_features(raster.to(traj.dtype)), m)), dim=1)
+        return unpack_scores(self.head(feats).squeeze(1), traj.shape[0], m)
 
     def condition(self, batch: Batch) -> dict[str, torch.Tensor]:
         """The batch's part of the score, independent of the trajectory (`score` takes it; `critic_scorer`):
         ``{"past": [B, S * D + S] (mlp) or [B, S, D + 2] (lstm), "scene": [B, scene_dim] (use_scene)}``, so the
-        scene CNN runs once per batch however many trajectory sets are scored."""
+        scene CNN runs once per batch however many trajectory sets are scored. Only for ``packing`` 1."""
+        _check_unpacked(type(self).__name__, self.packing)
         dtype = self.head[0].weight.dtype
         if self.trajectory_encoder == "mlp":
             past = history_features(*batch.require("history", "history_valid", by=type(self).__name__)).to(dtype)
@@ -445,7 +517,8 @@ class TrajectoryCritic(nn.Module):
 
     def score(self, cond: dict[str, torch.Tensor], traj: torch.Tensor) -> torch.Tensor:
         """Scores ``[..., B]`` of ``traj [..., B, T, 2]`` against a batch's `condition` (each set of ``B``
-        trajectories gets ``forward``'s scores)."""
+        trajectories gets ``forward``'s scores). Only for ``packing`` 1."""
+        _check_unpacked(type(self).__name__, self.packing)
         past = cond["past"]
         B = past.shape[0]
         _check_scored(type(self).__name__, traj, B, self.future_steps)
