@@ -334,6 +334,32 @@ class Batch:
             raise ValueError(f"{by} reads Batch.{', Batch.'.join(missing)}, which this batch does not have")
         return values[0] if len(values) == 1 else tuple(values)
 
+    def window_index(self, by: str) -> Tensor:
+        """``[B]`` int64: the index of each sample's ``meta["window"]`` among the batch's windows, numbered
+        0, 1, ... in order of first appearance (the samples of one window share it). ``ValueError`` naming
+        ``by`` when a sample has no window (only windowed data, e.g. ``data ethucy``, names them)."""
+        missing = [i for i, m in enumerate(self.meta) if "window" not in m]
+        if missing or not self.meta:
+            raise ValueError(f'{by}: needs Batch.meta["window"] (windowed data such as `data ethucy`), which '
+                             f"samples {missing[:5] or 'all'} lack")
+        ids: dict[str, int] = {}
+        device = next((t.device for t in (self.history, self.future) if t is not None), torch.device("cpu"))
+        return torch.tensor([ids.setdefault(str(m["window"]), len(ids)) for m in self.meta], dtype=torch.int64,
+                            device=device)
+
+    def actor_frames(self, by: str) -> tuple[Tensor, Tensor]:
+        """Each sample's actor frame in the world, from ``meta``: ``origin [B, 2]`` (m) and ``heading [B]`` (rad),
+        so that ``p_world = origin + R(heading) p_actor``; ``ValueError`` naming ``by`` where ``meta`` lacks them."""
+        missing = [i for i, m in enumerate(self.meta) if "origin_world" not in m or "heading_world" not in m]
+        if missing or not self.meta:
+            raise ValueError(f'{by}: needs Batch.meta["origin_world"] and ["heading_world"], which samples '
+                             f"{missing[:5] or 'all'} lack")
+        ref = next((t for t in (self.history, self.future) if t is not None), None)
+        kw = {"device": ref.device, "dtype": ref.dtype} if ref is not None and ref.is_floating_point() else {}
+        origin = torch.tensor([m["origin_world"] for m in self.meta], **kw)
+        heading = torch.tensor([float(m["heading_world"]) for m in self.meta], **kw)
+        return origin, heading
+
     def scene_raster(self, by: str) -> Tensor:
         """``raster`` as float in [0, 1] (`raster_to_float`), whether the batch came from the loader (uint8) or
         went through `to_float`; ``ValueError`` naming ``by`` without a raster. Every model reads it so."""

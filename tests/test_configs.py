@@ -8,7 +8,9 @@ its registered small variant (`scgan_zoo.models.tiny_args`).
 
 Every config is parsed through the real CLI (`scgan_zoo.cli.cli_main(..., run=False)`); the fit test
 shrinks the model with command-line overrides and points the data at one tiny synthetic dataset
-written once per session, then runs ``trainer.fit`` for 2 generator steps and ``trainer.validate``.
+written once per session (a config that batches whole windows, ``data.batch_by: window``, at a tiny
+ETH/UCY-style one of windowed pedestrians), then runs ``trainer.fit`` for 2 generator steps and
+``trainer.validate``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import torch
 import yaml
 
 from scgan_zoo.cli import cli_main
-from scgan_zoo.data.build import SynthDatasetConfig, write_synthetic_dataset
+from scgan_zoo.data.build import EthUcyDatasetConfig, SynthDatasetConfig, write_eth_ucy_dataset, write_synthetic_dataset
 from scgan_zoo.metrics import paper_metrics
 from scgan_zoo.models import create_model, is_model, list_models, model_module, tiny_args
 from scgan_zoo.tasks import ForecastEvaluation, SocialLSTMTask, TrajectoryGAN
@@ -108,6 +110,20 @@ def tiny_dataset(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="session")
+def tiny_windows_dataset(tmp_path_factory) -> Path:
+    """ETH/UCY-style windows (`data ethucy`) of 3 to 4 walking pedestrians per split."""
+    raw = tmp_path_factory.mktemp("configs_windows_raw")
+    for split, peds in (("train", 4), ("val", 3), ("test", 3)):
+        (raw / split).mkdir()
+        rows = [f"{10 * k}\t{p + 1}\t{0.45 * k + 0.2 * p:.2f}\t{float(p) - 0.03 * k * p:.2f}"
+                for k in range(26) for p in range(peds)]
+        (raw / split / f"{split}.txt").write_text("\n".join(rows) + "\n")
+    out = tmp_path_factory.mktemp("configs_windows")
+    write_eth_ucy_dataset(raw, out, EthUcyDatasetConfig(max_neighbors=4))
+    return out
+
+
 # ---------------------------------------------------------------------- registry <-> configs
 def test_every_registered_model_has_a_config() -> None:
     missing = [n for n in list_models() if not config_path(n).is_file()]
@@ -171,11 +187,16 @@ def test_config_carries_the_paper_training_settings(name: str) -> None:
         assert cfg["trainer"]["gradient_clip_val"] == 10.0, where
         return
     assert task_cls is TrajectoryGAN, f"{where}: a task this test does not know; add its settings' checks here"
-    if name == "social_gan_20vp20":  # Social-GAN's own training (see the config's header for the sources)
+    if name in ("social_gan_20vp20", "social_gan_20vp20_released"):  # Social-GAN's own training (config header)
         assert (task["n_critic"], task["gradient_penalty_weight"], task["adversarial_loss"]) == (1, 0.0, "bce")
         assert (task["generator_clip_norm"], task["variety_loss_weight"], task["variety_samples"]) == (2.0, 1.0, 20)
-        assert task["variety_loss_form"] == "sgan"  # sgan's l2 term: summed over the batch, not averaged
+        # sgan's l2 term: summed over the batch, not averaged (per window where the batches are whole windows)
+        assert task["variety_loss_form"] == ("sgan" if name == "social_gan_20vp20" else "sgan_window")
         assert [task[o]["init_args"]["lr"] for o in ("generator_optimizer", "critic_optimizer")] == [1e-4, 1e-3]
+        if name == "social_gan_20vp20_released":  # sgan's batches of windows, global noise and critic, frame
+            args = model_section(cfg)["init_args"]
+            assert cfg["data"]["batch_by"] == "window"
+            assert (args["noise_mix"], args["critic_pooling"], args["input_frame"]) == ("window", "global", "sgan")
         return
     paper = ("the zoo trains every GAN as the paper does (n_critic 3, gradient penalty 10, Adam, no variety loss "
              "unless the model's paper has one); a GAN trained otherwise says so here, as social_gan_20vp20 does")
@@ -200,19 +221,22 @@ def test_model_configs_combine_with_the_data_configs(name: str, data_config: Pat
 
 # ---------------------------------------------------------------------- tiny end-to-end fit
 @pytest.mark.parametrize("name", CONFIG_NAMES)
-def test_config_fits_and_validates_on_tiny_data(name: str, tiny_dataset: Path, tmp_path: Path) -> None:
+def test_config_fits_and_validates_on_tiny_data(name: str, request: pytest.FixtureRequest, tmp_path: Path) -> None:
     path = config_path(name)
+    windows = load_yaml(path)["data"].get("batch_by") == "window"
+    tiny_dataset = request.getfixturevalue("tiny_windows_dataset" if windows else "tiny_dataset")
     prefix = "--model.init_args.model.init_args."
     tiny = [x for k, v in tiny_args(registered_model(name)).items() for x in (prefix + k, yaml_value(v))]
     cli = parse([
         "--config", str(path), *isolated(tmp_path), *tiny,
         "--trainer.max_steps", "2", "--trainer.limit_val_batches", "1", "--trainer.val_check_interval", "null",
         "--trainer.check_val_every_n_epoch", "1", "--data.root", str(tiny_dataset), "--data.synthetic", "null",
-        "--data.batch_size", "4", "--data.num_workers", "0", "--data.shuffle_buffer", "8",
+        "--data.batch_size", "2" if windows else "4", "--data.num_workers", "0", "--data.shuffle_buffer", "8",
         "--model.init_args.eval_samples", "20",
     ])
     geometry = getattr(cli.model.model, "geometry", None)  # the raster models take the data's (the configs say null)
-    assert geometry in (None, TINY_RASTER), f"configs/models/{name}.yaml: the model has {geometry}, the data {TINY_RASTER}"
+    if not windows:
+        assert geometry in (None, TINY_RASTER), f"configs/models/{name}.yaml: the model has {geometry}, the data {TINY_RASTER}"
     if isinstance(cli.model, ForecastEvaluation):
         with pytest.raises(RuntimeError, match="not trained"):
             cli.trainer.fit(cli.model, datamodule=cli.datamodule)
@@ -229,4 +253,7 @@ def test_config_fits_and_validates_on_tiny_data(name: str, tiny_dataset: Path, t
     assert any(not torch.equal(before[k], after[k]) for k in before if before[k].is_floating_point())
     (metrics,) = cli.trainer.validate(cli.model, datamodule=cli.datamodule)
     for key in paper_metrics():
+        if windows and key.startswith("or"):  # map-less pedestrians: the off-road metrics are NaN by design
+            assert torch.isnan(torch.tensor(metrics[f"val/{key}"])), key
+            continue
         assert torch.isfinite(torch.tensor(metrics[f"val/{key}"])), key

@@ -47,6 +47,9 @@ model:
         critic_hidden_dim: 64
         critic_mlp_dim: 64
         time_layout: null        # the time layout: null = the data's (data section or manifest)
+        noise_mix: sample          # one noise draw per pedestrian (window: sgan's global noise, per window)
+        critic_pooling: local      # sgan's d_type 'local' (global: the released models', needs data.batch_by window)
+        input_frame: actor         # the actor frame, velocity inputs (sgan: world axes, step displacements)
     generator_optimizer:
       class_path: torch.optim.Adam
       init_args:

@@ -20,7 +20,7 @@ from torch.utils.data import DataLoader
 
 from scgan_zoo.batch import Batch
 from scgan_zoo.data.manifest import read_manifest
-from scgan_zoo.data.stream import ResumableLoader, ShardStream
+from scgan_zoo.data.stream import ResumableLoader, ShardStream, count_windows
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.schema import (
     KEYS,
@@ -80,6 +80,10 @@ class TrajectoryDataModule(L.LightningDataModule):
         in_memory: keep the training split in memory after its first pass (read and decoded once, in the
             main process: the training loader then uses no worker processes). For small datasets, where
             a CPU run would otherwise re-read and re-decode every sample every epoch.
+        batch_by: ``"sample"`` (default: a training batch is ``batch_size`` samples) or ``"window"`` (a training
+            batch is ``batch_size`` whole windows of ``meta["window"]``, as sgan batches sequences: every
+            pedestrian of a window is in the batch with its future; the epoch is the windows // batch_size, counted
+            by reading the training shards once). Evaluation batches are per sample either way.
     """
 
     def __init__(
@@ -99,8 +103,11 @@ class TrajectoryDataModule(L.LightningDataModule):
         synthetic: dict[str, Any] | None = None,
         train_metric_data: bool = False,
         in_memory: bool = False,
+        batch_by: str = "sample",
     ) -> None:
         super().__init__()
+        if batch_by not in ("sample", "window"):
+            raise ValueError(f"TrajectoryDataModule: batch_by must be 'sample' or 'window', got {batch_by!r}")
         for name, value, low in (("batch_size", batch_size, 1), ("eval_batch_size", eval_batch_size, 1),
                                  ("num_workers", num_workers, 0), ("shuffle_buffer", shuffle_buffer, 0),
                                  ("epoch_batches", epoch_batches, 1)):
@@ -114,6 +121,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         self.epoch_batches, self.seed, self.strict = epoch_batches, seed, strict
         self.predict_split, self.synthetic = predict_split, synthetic
         self.train_metric_data, self.in_memory = train_metric_data, in_memory
+        self.batch_by = batch_by
         self.manifest: dict[str, Any] | None = None
         self._loaders: dict[str, ResumableLoader] = {}
 
@@ -196,6 +204,8 @@ class TrajectoryDataModule(L.LightningDataModule):
         evaluation stream that needs the metric keys (prediction does not)."""
         r, w = self._rank_world()
         urls, counts = self._split_urls(split)
+        by_window = train and self.batch_by == "window"
+        window_counts = [count_windows(u) for u in urls] if by_window and self.epoch_batches is None else None
         return ShardStream(
             urls,
             batch_size=self.batch_size if train else self.eval_batch_size,
@@ -212,6 +222,8 @@ class TrajectoryDataModule(L.LightningDataModule):
             in_memory=train and self.in_memory,
             layout=SampleShapes.from_manifest(self.manifest) if self.manifest is not None else None,
             name=split,
+            batch_by=self.batch_by if train else "sample",
+            window_counts=window_counts,
         )
 
     def _loader(self, split: str, train: bool, metrics: bool = True) -> ResumableLoader:

@@ -18,6 +18,12 @@ knows); splitting, shuffling, epoch length and resumption are done here, determi
   in checkpoints): it records the epoch and the batches consumed, and a resumed run skips exactly those
   raw samples before decoding, so it continues the same data stream rather than restarting the epoch.
 * **Evaluation** (val/test/predict) is one ordered pass; the last batch may be short.
+* **Window batches** (``batch_by="window"``, training only): the samples of one window (``meta["window"]``, the
+  consecutive samples of a shard that share it: `scgan_zoo.data.windows` writes a window's samples together)
+  move as one unit through the slot split, the shuffle buffer (which then counts windows) and the batching: a
+  batch is ``batch_size`` whole windows (so its sample count varies, as sgan's batches of sequences do), an
+  epoch ``windows // (world_size * batch_size)`` batches (``window_counts`` per shard, `count_windows`), and
+  a resumed run skips whole windows. Evaluation batches stay per sample (the metrics group by window).
 * **Bad data.** A sample that cannot be decoded, or whose arrays have another dtype or shape than the
   dataset's (`schema.check_sample_arrays`, shapes from the manifest) or non-finite values, is logged with
   its shard and key and skipped (`scgan_zoo.data.codec.decode_sample` checks it, once); a shard that
@@ -33,6 +39,7 @@ datamodule's ``on_after_batch_transfer`` turns them into float32 (`Batch.to_floa
 from __future__ import annotations
 
 import itertools
+import json
 import logging
 import math
 import multiprocessing
@@ -59,6 +66,39 @@ ARRAY_KEYS = ("history", "history_valid", "future", "future_valid", "neighbors",
 def samples_of(url: str, handler: Any) -> Iterator[dict[str, Any]]:
     """The raw samples (dicts of bytes per key) of one tar shard."""
     return wds.tariterators.tarfile_samples(iter([{"url": url}]), handler=handler)
+
+
+def window_of(raw: dict[str, Any]) -> str:
+    """The window a raw (undecoded) sample belongs to: its ``meta["window"]``, kept as ``raw["__window__"]``
+    (which survives the in-memory cache dropping the bytes). ``ValueError`` naming the sample without one."""
+    if "__window__" not in raw:
+        try:
+            window = json.loads(raw["meta.json"]).get("window")
+        except (KeyError, json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"sample {sample_name(raw)}: meta.json unreadable for window batches ({e})") from None
+        if window is None:
+            raise ValueError(f'sample {sample_name(raw)}: no meta["window"]; batch_by="window" needs windowed data '
+                             "(e.g. `data ethucy`)")
+        raw["__window__"] = str(window)
+    return raw["__window__"]
+
+
+def group_windows(raws: Iterator[dict[str, Any]]) -> Iterator[list[dict[str, Any]]]:
+    """Consecutive raw samples of the same window (`window_of`) as lists."""
+    group: list[dict[str, Any]] = []
+    for r in raws:
+        if group and window_of(r) != window_of(group[0]):
+            yield group
+            group = []
+        window_of(r)
+        group.append(r)
+    if group:
+        yield group
+
+
+def count_windows(url: str) -> int:
+    """The windows of one shard (`group_windows` over its samples; reads the shard)."""
+    return sum(1 for _ in group_windows(samples_of(url, wds.handlers.reraise_exception)))
 
 
 def collate(samples: list[dict[str, Any]]) -> Batch:
@@ -139,6 +179,8 @@ class ShardStream(IterableDataset):
         rank, world_size: this process's DDP position. epoch_batches: batches per rank and epoch
             (training; default from ``counts``). shuffle_buffer: samples in the shuffle buffer.
         seed: base seed. strict: raise on bad samples instead of skipping them.
+        batch_by: ``"sample"`` (default) or ``"window"`` (training batches of ``batch_size`` whole windows; see
+            the module docstring). window_counts: windows per shard (the epoch length with ``"window"``).
     """
 
     def __init__(
@@ -158,15 +200,25 @@ class ShardStream(IterableDataset):
         in_memory: bool = False,
         layout: SampleShapes | None = None,
         name: str = "?",
+        batch_by: str = "sample",
+        window_counts: list[int] | None = None,
     ) -> None:
         if not urls:
             raise ValueError("ShardStream: no shard URLs given")
+        if batch_by not in ("sample", "window"):
+            raise ValueError(f"ShardStream: batch_by must be 'sample' or 'window', got {batch_by!r}")
+        self.batch_by = batch_by if train else "sample"  # evaluation batches stay per sample
         if batch_size < 1:
             raise ValueError(f"ShardStream: batch_size must be >= 1, got {batch_size}")
         self.urls, self.counts = list(urls), counts
         self.batch_size, self.train = batch_size, train
         self.rank, self.world_size = rank, world_size
         self.shuffle_buffer, self.seed, self.strict = shuffle_buffer, seed, strict
+        if train and epoch_batches is None and self.batch_by == "window":
+            if window_counts is None:
+                raise ValueError("ShardStream: window batches need the shards' window counts (`count_windows`) "
+                                 "or epoch_batches")
+            epoch_batches = max(1, sum(window_counts) // (world_size * batch_size))
         if train and epoch_batches is None:
             if counts is None:
                 raise ValueError("ShardStream: training needs shard sample counts (a manifest) or epoch_batches")
@@ -232,7 +284,7 @@ class ShardStream(IterableDataset):
                 random.Random(f"{self.seed}-{self.epoch}-pass{pass_index}").shuffle(mine)
             index = yielded = 0
             # A damaged shard is counted by one slot only (in by-sample mode every slot reads every shard).
-            shards = (self._shard_samples(i, by_shard or i % slots == slot) for i in mine)
+            shards = (self._shard_units(i, by_shard or i % slots == slot) for i in mine)
             for sample in itertools.chain.from_iterable(shards):
                 if by_shard or index % slots == slot:
                     yielded += 1
@@ -289,6 +341,11 @@ class ShardStream(IterableDataset):
         self._count(lost=lost or 0, shards=1)
         expected = "?" if lost is None else n + lost
         log.warning("shard %s: %s of %s samples readable (%s lost)", self.urls[i], n, expected, "?" if lost is None else lost)
+
+    def _shard_units(self, i: int, count: bool) -> Iterator[Any]:
+        """Shard ``i``'s raw samples, or with window batches its windows (lists of raw samples)."""
+        raws = self._shard_samples(i, count)
+        return group_windows(raws) if self.batch_by == "window" else raws
 
     def _shard_samples(self, i: int, count: bool) -> Iterator[dict[str, Any]]:
         """The raw samples of shard ``i`` (read once and kept with ``in_memory``); ``count``: this slot reports
@@ -371,6 +428,9 @@ class ShardStream(IterableDataset):
             n_out = n_mine - skip
         else:
             n_out = None
+        if self.batch_by == "window":
+            yield from self._window_batches(raw, n_out)
+            return
         buf: list[dict[str, Any]] = []
         emitted = 0
         for s in self._decoded(raw):
@@ -382,6 +442,22 @@ class ShardStream(IterableDataset):
                     return
         if buf and not self.train:
             yield collate(buf)
+
+    def _window_batches(self, windows: Iterator[list[dict[str, Any]]], n_out: int) -> Iterator[Batch]:
+        """``n_out`` training batches of ``batch_size`` whole windows each (a window with a corrupt sample keeps
+        its other samples)."""
+        buf: list[dict[str, Any]] = []
+        taken = emitted = 0
+        for window in windows:
+            buf.extend(self._decoded(iter(window)))
+            taken += 1
+            if taken == self.batch_size:
+                if buf:
+                    yield collate(buf)
+                    emitted += 1
+                buf, taken = [], 0
+                if emitted >= n_out:
+                    return
 
 
 class ResumableLoader(DataLoader):

@@ -81,3 +81,38 @@ def masked_velocities(pos: Tensor, valid: Tensor, times: Tensor) -> tuple[Tensor
     return torch.stack(vels, dim=-2), torch.stack(defined, dim=-1)
 
 
+
+
+INPUT_FRAMES = ("actor", "sgan")
+"""The Social-GAN networks' input frames (their ``input_frame`` argument): ``"actor"`` (the zoo's: positions in
+the target's actor frame, LSTM inputs velocities in m/s) or ``"sgan"`` (as sgan's code: world axes, i.e. no
+rotation into the target's heading, the origin still the target at t_c; LSTM inputs the displacements of each
+step in metres, the first observed step's being 0; `sgan_frame_inputs`)."""
+
+
+def check_input_frame(owner: str, input_frame: str) -> None:
+    if input_frame not in INPUT_FRAMES:
+        raise ValueError(f"{owner}: input_frame must be one of {INPUT_FRAMES}, got {input_frame!r}")
+
+
+def rotate(xy: Tensor, angle: Tensor) -> Tensor:
+    """``xy [B, ..., 2]`` rotated counter-clockwise by ``angle [B]`` (rad) about the origin."""
+    shape = (angle.shape[0],) + (1,) * (xy.dim() - 2)
+    c, s = torch.cos(angle).view(shape).to(xy), torch.sin(angle).view(shape).to(xy)
+    x, y = xy[..., 0], xy[..., 1]
+    return torch.stack((c * x - s * y, s * x + c * y), dim=-1)
+
+
+def sgan_frame_inputs(pos: Tensor, valid: Tensor, times: Tensor, heading: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """sgan's inputs from actor-frame tracks: ``pos [B, A, L, 2]`` (m), ``valid [B, A, L]``, ``times [L]`` (s),
+    the targets' world headings ``heading [B]`` (rad, `Batch.actor_frames`).
+
+    Returns ``world_pos [B, A, L, 2]`` (the positions on world axes: rotated by ``heading``, origin kept),
+    ``steps [B, A, L, 2]`` (m: ``steps[..., 0, :] = 0`` as sgan's ``obs_traj_rel`` starts; ``steps[..., t, :]`` the
+    displacement from row ``t-1``, from the last valid row scaled to one step ``times[t] - times[t-1]`` where
+    rows are missing) and ``defined [B, A, L]`` (row 0: valid; later rows as `masked_velocities`)."""
+    world = rotate(pos, heading)
+    vel, defined = masked_velocities(world, valid, times)
+    dt = torch.diff(times.to(vel)).view(*([1] * (vel.dim() - 2)), -1, 1)
+    steps = torch.cat((torch.zeros_like(world[..., :1, :]), vel * dt), dim=-2)
+    return world, steps, torch.cat((valid[..., :1], defined), dim=-1)

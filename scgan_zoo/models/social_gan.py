@@ -55,7 +55,7 @@ Only the critic needs this; the generators use ``nn.LSTMCell``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from torch import Tensor, nn
@@ -65,7 +65,14 @@ from scgan_zoo.checks import check_positive
 from scgan_zoo.models.gan import GANModel
 from scgan_zoo.models.layers import masked_lstm_step, mlp, plain_lstm_cell
 from scgan_zoo.models.registry import PretrainedCfg, register_model, register_pretrained
-from scgan_zoo.models.social_agents import agent_tracks, history_times, masked_velocities
+from scgan_zoo.models.social_agents import (
+    agent_tracks,
+    check_input_frame,
+    history_times,
+    masked_velocities,
+    rotate,
+    sgan_frame_inputs,
+)
 from scgan_zoo.schema import PAPER_LAYOUT, TimeLayout
 
 
@@ -99,6 +106,32 @@ class PoolHiddenNet(nn.Module):
         y = self.mlp(x).masked_fill(~present[:, None, :, None], torch.finfo(hidden.dtype).min)
         return y.amax(dim=2) * present[:, :Q, None].to(y.dtype)
 
+    def pool_groups(self, hidden: Tensor, pos: Tensor, groups: Tensor, angle: Tensor | None = None) -> Tensor:
+        """The pooling among the rows of each group: ``(hidden [N, H], pos [N, 2], groups [N] int) -> [N, D]``,
+        row ``i`` pooling over the rows ``j`` of its group (itself included) as `forward` does over a sample's
+        agents. ``angle [N]`` (rad): each query's ``p_j - p_i`` is rotated by ``-angle_i`` first (into its own
+        frame). The MLP runs on the ``sum_g n_g^2`` pairs only (no padding pairs); twice differentiable."""
+        N = hidden.shape[0]
+        _, group = torch.unique(groups, return_inverse=True)
+        order = torch.argsort(group, stable=True)
+        sizes = torch.bincount(group)
+        starts = torch.cumsum(sizes, 0) - sizes
+        width = int(sizes.max())
+        slot = torch.arange(width, device=hidden.device)
+        # members[g, s]: the s-th row of group g (-1 past its size); row i's candidates are its group's members
+        in_group = slot[None, :] < sizes[:, None]
+        members = torch.where(in_group, order[(starts[:, None] + slot[None, :]).clamp_max(N - 1)], -1)
+        cand = members[group]  # [N, width]
+        mask = cand >= 0
+        qi, si = mask.nonzero(as_tuple=True)
+        j = cand[qi, si]
+        rel = pos[j] - pos[qi]
+        if angle is not None:
+            rel = rotate(rel, -angle[qi])
+        y = self.mlp(torch.cat((self.spatial_embedding(rel), hidden[j]), dim=-1))
+        out = y.new_full((N, width, y.shape[-1]), torch.finfo(y.dtype).min).index_put((qi, si), y)
+        return out.amax(dim=1)
+
 
 class SocialGANGenerator(nn.Module):
     """Social-GAN generator: ``forward(batch, num_samples=K, noise=None) -> [B, K, T, 2]``.
@@ -113,6 +146,12 @@ class SocialGANGenerator(nn.Module):
         pool_every_timestep: also pool the decoder states at every future step (joint roll-out).
         time_layout: the data's `TimeLayout` (None: the paper's): the future points decoded, the seconds
             between history rows and between future points.
+        noise_mix: where no noise is given, draw it per sample (``"sample"``, the default: one draw per target)
+            or per window (``"window"``: one draw per ``Batch.meta["window"]`` and sample, shared by its
+            pedestrians, sgan's ``noise_mix_type='global'`` with batches of whole windows).
+        input_frame: ``"actor"`` (default) or ``"sgan"`` (`scgan_zoo.models.social_agents.INPUT_FRAMES`):
+            with ``"sgan"`` the networks see world axes and step displacements, the futures are rotated back
+            into the actor frame.
     """
 
     def __init__(
@@ -126,8 +165,14 @@ class SocialGANGenerator(nn.Module):
         noise_dim: int = 8,
         pool_every_timestep: bool = False,
         time_layout: TimeLayout | None = None,
+        noise_mix: Literal["sample", "window"] = "sample",
+        input_frame: Literal["actor", "sgan"] = "actor",
     ) -> None:
         super().__init__()
+        if noise_mix not in ("sample", "window"):
+            raise ValueError(f"SocialGANGenerator: noise_mix must be 'sample' or 'window', got {noise_mix!r}")
+        check_input_frame("SocialGANGenerator", input_frame)
+        self.noise_mix, self.input_frame = noise_mix, input_frame
         check_positive(
             "SocialGANGenerator", embedding_dim=embedding_dim, encoder_hidden_dim=encoder_hidden_dim,
             decoder_hidden_dim=decoder_hidden_dim, mlp_dim=mlp_dim, bottleneck_dim=bottleneck_dim,
@@ -158,18 +203,31 @@ class SocialGANGenerator(nn.Module):
                                    final_activation=True)
         self.apply(_kaiming_linear)
 
-    def encode(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Noise-free part: decoder context ``[B, Q, Hd - noise_dim]``, last velocity ``[B, Q, 2]``,
-        positions at t_c ``[B, Q, 2]``, active ``[B, Q]`` of the agents that are decoded: all ``A`` with
-        ``pool_every_timestep``, else the target alone (``Q = 1``)."""
+    def inputs(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor | None]:
+        """The encoder's view of the agents: positions ``[B, A, S, 2]`` (m), flags ``[B, A, S]``, LSTM inputs
+        ``[B, A, L, 2]`` with their ``defined`` flags ``[B, A, L]``, and the targets' world headings ``[B]`` that
+        rotate them (None in the actor frame). ``input_frame="actor"``: actor-frame positions, the ``L = S - 1``
+        velocities (m/s, `masked_velocities`); ``"sgan"``: world axes, the ``L = S`` step displacements (m)
+        starting with 0 (`sgan_frame_inputs`)."""
         pos, valid = agent_tracks(batch)
+        times = history_times(pos.shape[2], self.history_dt)
+        if self.input_frame == "actor":
+            return pos, valid, *masked_velocities(pos, valid, times), None
+        _, heading = batch.actor_frames(by="SocialGANGenerator(input_frame='sgan')")
+        world, steps, defined = sgan_frame_inputs(pos, valid, times, heading.to(pos))
+        return world, valid, steps, defined, heading.to(pos)
+
+    def encode(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Noise-free part: decoder context ``[B, Q, Hd - noise_dim]``, last LSTM input (velocity, or step
+        displacement in the sgan frame) ``[B, Q, 2]``, positions at t_c ``[B, Q, 2]``, active ``[B, Q]`` of the
+        agents that are decoded: all ``A`` with ``pool_every_timestep``, else the target alone (``Q = 1``)."""
+        pos, valid, vel, defined, _ = self.inputs(batch)
         B, A, S, _ = pos.shape
-        vel, defined = masked_velocities(pos, valid, history_times(S, self.history_dt))
         emb = self.encoder_embedding(vel)
         h = pos.new_zeros(B, A, self.encoder.hidden_size)
         c = torch.zeros_like(h)
         last_vel = torch.zeros_like(pos[:, :, 0])
-        for t in range(S - 1):
+        for t in range(vel.shape[2]):
             h, c = masked_lstm_step(self.encoder, emb[:, :, t], h, c, defined[:, :, t])
             last_vel = torch.where(defined[:, :, t, None], vel[:, :, t], last_vel)
         active = valid[:, :, -1].clone()
@@ -181,16 +239,26 @@ class SocialGANGenerator(nn.Module):
         context = self.context_mlp(torch.cat((h[:, :Q], pooled), dim=-1))
         return context, last_vel[:, :Q], end_pos[:, :Q], active[:, :Q]
 
+    def draw_noise(self, batch: Batch, num_samples: int, like: Tensor) -> Tensor:
+        """``[B, num_samples, noise_dim]`` standard normal noise (``like``'s device and dtype): one draw per sample
+        (``noise_mix="sample"``), or one per window of the batch (``"window"``), the same for all its samples."""
+        if num_samples < 1:
+            raise ValueError(f"SocialGANGenerator: num_samples must be >= 1, got {num_samples}")
+        if self.noise_mix == "sample":
+            return torch.randn(len(batch), num_samples, self.noise_dim, device=like.device, dtype=like.dtype)
+        windows = batch.window_index(by="SocialGANGenerator(noise_mix='window')").to(like.device)
+        z = torch.randn(int(windows.max()) + 1, num_samples, self.noise_dim, device=like.device, dtype=like.dtype)
+        return z[windows]
+
     def forward(self, batch: Batch, num_samples: int = 1, noise: Tensor | None = None) -> Tensor:
         """``[B, K, T, 2]`` target futures (actor frame, m). ``noise [B, K, noise_dim]`` sets K; when
-        None, ``num_samples`` fresh Gaussian draws are made (one per sample, shared by its agents).
-        Reads ``batch.history``, ``batch.neighbors`` and their flags."""
+        None, ``num_samples`` fresh Gaussian draws are made (`draw_noise`: per sample, or per window with
+        ``noise_mix="window"``; shared by a sample's agents). Reads ``batch.history``, ``batch.neighbors`` and
+        their flags (and ``batch.meta``'s windows / world headings for those options)."""
         context, last_vel, pos, active = self.encode(batch)
         B = context.shape[0]
         if noise is None:
-            if num_samples < 1:
-                raise ValueError(f"SocialGANGenerator: num_samples must be >= 1, got {num_samples}")
-            noise = torch.randn(B, num_samples, self.noise_dim, device=context.device, dtype=context.dtype)
+            noise = self.draw_noise(batch, num_samples, context)
         else:
             if noise.dim() != 3 or noise.shape[0] != B or noise.shape[2] != self.noise_dim:
                 raise ValueError(
@@ -217,20 +285,31 @@ class SocialGANGenerator(nn.Module):
             if self.pool_every_timestep:
                 pooled = self.decoder_pool_net(h, q, active)
                 h = torch.where(active[..., None], self.decoder_mlp(torch.cat((h, pooled), dim=-1)), h)
-            x = self.decoder_embedding(disp / self.future_dt)
-        return torch.stack(targets, dim=1).view(B, K, self.future_steps, 2)
+            x = self.decoder_embedding(disp if self.input_frame == "sgan" else disp / self.future_dt)
+        out = torch.stack(targets, dim=1).view(B, K, self.future_steps, 2)
+        if self.input_frame == "sgan":  # world axes -> the actor frame of each target
+            _, heading = batch.actor_frames(by="SocialGANGenerator(input_frame='sgan')")
+            out = rotate(out, -heading.to(out))
+        return out
 
     def sample(self, batch: Batch, num_samples: int = 1) -> Tensor:
         return self(batch, num_samples=num_samples)
 
 
 class SocialGANCritic(nn.Module):
-    """Social-GAN's (local) critic: ``(batch, traj [B, T, 2]) -> scores [B]``.
+    """Social-GAN's critic: ``(batch, traj [B, T, 2]) -> scores [B]``.
 
     The target's history (``history``/``history_valid``) and ``traj`` (masked by
-    ``batch.future_valid`` when present) form one sequence of velocities (`masked_velocities`),
-    embedded and run through an LSTM (`plain_lstm_cell`, twice differentiable); an MLP
-    ``[hidden_dim, mlp_dim, 1]`` scores the last hidden state.
+    ``batch.future_valid`` when present) form one sequence of LSTM inputs (velocities, `masked_velocities`,
+    or sgan's step displacements with ``input_frame="sgan"``), embedded and run through an LSTM
+    (`plain_lstm_cell`, twice differentiable). ``pooling="local"`` (sgan's ``d_type='local'``, the default):
+    an MLP ``[hidden_dim, mlp_dim, 1]`` scores the last hidden state. ``pooling="global"`` (sgan's
+    ``d_type='global'``, the released SGAN-20VP-20 models'): the last hidden states of all samples of a
+    window (``Batch.meta["window"]``; ``traj`` holds every sample's trajectory, so a batch of whole windows
+    scores each pedestrian with all the window's futures) are pooled as `PoolHiddenNet` pools (MLP
+    ``[embedding_dim + hidden_dim, pool_mlp_dim, hidden_dim]``, max over the window), with the relative
+    positions of the pedestrians' first observed points (sgan pools at ``traj[0]``; in the actor frame they
+    are turned into each query's frame), and the MLP scores the pooled vector.
     """
 
     def __init__(
@@ -239,14 +318,24 @@ class SocialGANCritic(nn.Module):
         hidden_dim: int = 64,
         mlp_dim: int = 64,
         time_layout: TimeLayout | None = None,
+        pooling: Literal["local", "global"] = "local",
+        pool_mlp_dim: int = 512,
+        input_frame: Literal["actor", "sgan"] = "actor",
     ) -> None:
         super().__init__()
-        check_positive("SocialGANCritic", embedding_dim=embedding_dim, hidden_dim=hidden_dim, mlp_dim=mlp_dim)
+        check_positive("SocialGANCritic", embedding_dim=embedding_dim, hidden_dim=hidden_dim, mlp_dim=mlp_dim,
+                       pool_mlp_dim=pool_mlp_dim)
+        if pooling not in ("local", "global"):
+            raise ValueError(f"SocialGANCritic: pooling must be 'local' or 'global', got {pooling!r}")
+        check_input_frame("SocialGANCritic", input_frame)
+        self.pooling, self.input_frame = pooling, input_frame
         self.time_layout = time_layout or PAPER_LAYOUT
         self.history_dt = float(self.time_layout.history_dt)
         self.future_dt = float(self.time_layout.future_dt)
         self.spatial_embedding = nn.Linear(2, embedding_dim)
         self.encoder = nn.LSTMCell(embedding_dim, hidden_dim)
+        if pooling == "global":  # sgan: PoolHiddenNet(h_dim, bottleneck h_dim), its hidden layer 512
+            self.pool_net = PoolHiddenNet(embedding_dim, hidden_dim, pool_mlp_dim, hidden_dim)
         self.classifier = mlp(hidden_dim, [mlp_dim], 1, activation="relu")
         self.apply(_kaiming_linear)
 
@@ -265,7 +354,15 @@ class SocialGANCritic(nn.Module):
         pos = torch.cat((hist_pos.to(traj), traj), dim=1)
         valid = torch.cat((hist_valid, fut_valid), dim=1)
         times = torch.cat((history_times(S, self.history_dt), torch.arange(1, T + 1) * self.future_dt))
-        vel, defined = masked_velocities(pos, valid, times)
+        heading = None
+        if self.input_frame == "sgan" or self.pooling == "global":
+            origin, heading = batch.actor_frames(by=f"SocialGANCritic(input_frame={self.input_frame!r}, "
+                                                    f"pooling={self.pooling!r})")
+            origin, heading = origin.to(traj), heading.to(traj)
+        if self.input_frame == "sgan":
+            _, vel, defined = sgan_frame_inputs(pos, valid, times, heading)
+        else:
+            vel, defined = masked_velocities(pos, valid, times)
         emb = self.spatial_embedding(vel)
         h = traj.new_zeros(B, self.encoder.hidden_size)
         c = torch.zeros_like(h)
@@ -273,6 +370,12 @@ class SocialGANCritic(nn.Module):
             h_new, c_new = plain_lstm_cell(self.encoder, emb[:, t], (h, c))
             u = defined[:, t, None]
             h, c = torch.where(u, h_new, h), torch.where(u, c_new, c)
+        if self.pooling == "global":
+            # the first observed point of each pedestrian in the world (rows without one: its t_c point, 0)
+            first = torch.argmax(valid.to(torch.int8), dim=1)
+            start = origin + rotate(pos[torch.arange(B, device=pos.device), first], heading)
+            windows = batch.window_index(by="SocialGANCritic(pooling='global')").to(traj.device)
+            h = self.pool_net.pool_groups(h, start, windows, angle=heading if self.input_frame == "actor" else None)
         return self.classifier(h).squeeze(-1)
 
 
@@ -284,6 +387,11 @@ class SocialGAN(GANModel):
             pool_mlp_dim, noise_dim, pool_every_timestep: generator (see `SocialGANGenerator`).
         critic_embedding_dim, critic_hidden_dim, critic_mlp_dim: critic (see `SocialGANCritic`).
         time_layout: the data's `TimeLayout` (None: the paper's).
+        noise_mix: the generator's noise draws, ``"sample"`` (default) or ``"window"`` (sgan's global noise).
+        critic_pooling: ``"local"`` (default, sgan's ``d_type='local'``) or ``"global"`` (``d_type='global'``,
+            the released SGAN-20VP-20 models'; needs batches of whole windows, ``data.batch_by: window``); its
+            pooling module's hidden layer is ``pool_mlp_dim`` wide, as the generator's.
+        input_frame: both networks' inputs, ``"actor"`` (default) or ``"sgan"`` (world axes, step displacements).
     """
 
     def __init__(
@@ -300,6 +408,9 @@ class SocialGAN(GANModel):
         critic_hidden_dim: int = 64,
         critic_mlp_dim: int = 64,
         time_layout: TimeLayout | None = None,
+        noise_mix: Literal["sample", "window"] = "sample",
+        critic_pooling: Literal["local", "global"] = "local",
+        input_frame: Literal["actor", "sgan"] = "actor",
     ) -> None:
         layout = time_layout or PAPER_LAYOUT
         super().__init__(
@@ -313,12 +424,17 @@ class SocialGAN(GANModel):
                 noise_dim=noise_dim,
                 pool_every_timestep=pool_every_timestep,
                 time_layout=layout,
+                noise_mix=noise_mix,
+                input_frame=input_frame,
             ),
             critic=SocialGANCritic(
                 embedding_dim=critic_embedding_dim,
                 hidden_dim=critic_hidden_dim,
                 mlp_dim=critic_mlp_dim,
                 time_layout=layout,
+                pooling=critic_pooling,
+                pool_mlp_dim=pool_mlp_dim,
+                input_frame=input_frame,
             ),
         )
         self.time_layout = layout
@@ -341,13 +457,27 @@ SGAN_20VP_20 = {"bottleneck_dim": 8, "critic_hidden_dim": 48}
 released checkpoints as a public reproduction lists them; the training settings that go with them
 (BCE loss, Adam 1e-4 / 1e-3, 1 : 1 steps, generator clipping 2.0, variety loss best of 20) are in
 ``configs/models/social_gan_20vp20.yaml``. Their critic is sgan's ``d_type='global'`` (pooling over the
-other pedestrians' futures), which the zoo's batches cannot feed: this one is ``'local'``."""
+other pedestrians' futures); this entry's is ``'local'`` (its checkpoints were trained so), the
+``social_gan_20vp20_released`` entry has the global one."""
+
+SGAN_RELEASED = {"noise_mix": "window", "critic_pooling": "global", "input_frame": "sgan"}
+"""How sgan's code trained the released models, beyond their sizes (`SGAN_20VP_20`): ``noise_mix_type='global'``
+(one noise draw per window), ``d_type='global'`` and its input frame (world axes, step displacements); with
+batches of whole windows (``data.batch_by: window``) and the per-window variety loss, in
+``configs/models/social_gan_20vp20_released.yaml``."""
 
 
 @register_model(tiny=SOCIAL_GAN_TINY)
 def social_gan_20vp20(**kwargs: Any) -> SocialGAN:
     """Social-GAN as the released SGAN-20VP-20 models: pooling module, bottleneck 8, critic hidden 48."""
     return SocialGAN(**{**SGAN_20VP_20, **kwargs})
+
+
+@register_model(tiny=SOCIAL_GAN_TINY)
+def social_gan_20vp20_released(**kwargs: Any) -> SocialGAN:
+    """`social_gan_20vp20` with sgan's global noise, global critic and input frame (`SGAN_RELEASED`): the
+    network of the released SGAN-20VP-20 models; it needs windowed data (``meta["window"]``, ``data ethucy``)."""
+    return SocialGAN(**{**SGAN_20VP_20, **SGAN_RELEASED, **kwargs})
 
 
 # Its pretrained checkpoints: one per ETH/UCY leave-one-out scene (`benchmarks/eth_ucy.py --export`), each

@@ -96,8 +96,10 @@ class TrajectoryGAN(ForecastTask):
         variety_samples: K of the variety loss (SC-GAN-l2: 3). The adversarial term then scores sample 0
             of those K (an unbiased draw from the generator; the best sample would not be one).
         variety_loss_form: ``"ade"`` (default: the mean over actors of the best sample's ADE,
-            `losses.variety_loss`) or ``"sgan"`` (Social-GAN's: the best sample's squared step-displacement
-            error, summed over the batch's actors, `losses.sgan_variety_loss`).
+            `losses.variety_loss`), ``"sgan"`` (Social-GAN's: the best sample's squared step-displacement
+            error, summed over the batch's actors, `losses.sgan_variety_loss`) or ``"sgan_window"`` (Social-GAN's
+            per window: the sample best for the window's actors together, summed over the batch's windows,
+            `losses.sgan_window_variety_loss`; reads ``Batch.meta["window"]``, for batches of whole windows).
         eval_samples: samples per actor in validation/test (the metrics need >= 20).
         predict_samples: samples per actor returned by `predict_step`.
         adversarial_loss: ``"wasserstein"`` (WGAN-GP, the zoo's default for every GAN) or ``"bce"`` (the
@@ -126,7 +128,7 @@ class TrajectoryGAN(ForecastTask):
         gradient_penalty_weight: float = 10.0,
         variety_loss_weight: float = 0.0,
         variety_samples: int = 3,
-        variety_loss_form: Literal["ade", "sgan"] = "ade",
+        variety_loss_form: Literal["ade", "sgan", "sgan_window"] = "ade",
         eval_samples: int = 20,
         predict_samples: int = 20,
         adversarial_loss: Literal["wasserstein", "bce"] = "wasserstein",
@@ -254,7 +256,9 @@ class TrajectoryGAN(ForecastTask):
             adversarial = self.generator_loss_fn(critic(batch, samples[:, 0]), weight)
             loss = adversarial
             if use_variety:
-                variety, _ = self.variety_loss_fn(samples, batch.future, batch.future_valid)
+                windows = ({"windows": batch.window_index(by="TrajectoryGAN(variety_loss_form='sgan_window')")}
+                           if self.hparams.get("variety_loss_form") == "sgan_window" else {})
+                variety, _ = self.variety_loss_fn(samples, batch.future, batch.future_valid, **windows)
                 loss = loss + self.hparams.variety_loss_weight * variety
             self._check_finite("generator loss", loss)
             optimizer.zero_grad()

@@ -158,6 +158,35 @@ def sgan_variety_loss(samples: Tensor, target: Tensor, valid: Tensor) -> tuple[T
     return (best_error * valid.any(dim=-1).to(best_error.dtype)).sum(), best
 
 
+def sgan_window_variety_loss(samples: Tensor, target: Tensor, valid: Tensor, windows: Tensor) -> tuple[Tensor, Tensor]:
+    """Social-GAN's best-of-K loss per window, as sgan ``train.py`` computes it on its batches of windows: per
+    window, the lowest over the K samples of the squared step-displacement error summed over its actors' valid
+    steps and divided by their number (``min_k sum / (actors x steps)``), **summed** over the windows.
+
+    Args: as `variety_loss`, plus ``windows [B]`` int (the actors of one window share one, `Batch.window_index`);
+    a window's sample ``k`` is a joint one of its actors (one noise draw, ``noise_mix="window"``).
+    Returns ``(loss, best [B])``: the sum, and each actor's window's best sample.
+    """
+    if samples.dim() != 4 or samples.shape[0] != target.shape[0] or samples.shape[2:] != target.shape[1:]:
+        raise ValueError(f"sgan_window_variety_loss: samples must be [B, K, T, 2] matching target "
+                         f"{tuple(target.shape)}, got {tuple(samples.shape)}")
+    if windows.shape != samples.shape[:1]:
+        raise ValueError(f"sgan_window_variety_loss: windows must be [B={samples.shape[0]}], got {tuple(windows.shape)}")
+    target = torch.where(valid[..., None], target, torch.zeros_like(target))
+
+    def steps(x: Tensor) -> Tensor:
+        return torch.diff(x, dim=-2, prepend=torch.zeros_like(x[..., :1, :]))
+
+    step_valid = valid & torch.cat((torch.ones_like(valid[..., :1]), valid[..., :-1]), dim=-1)  # [B, T]
+    sq = (((steps(samples) - steps(target)[:, None]) ** 2).sum(-1) * step_valid[:, None].to(samples.dtype)).sum(-1)
+    _, group = torch.unique(windows, return_inverse=True)
+    W = int(group.max()) + 1 if len(group) else 0
+    sums = sq.new_zeros(W, sq.shape[1]).index_add(0, group, sq)  # [W, K]
+    n = sq.new_zeros(W).index_add(0, group, step_valid.sum(-1).to(sq.dtype))
+    best_sum, best = sums.min(dim=1)
+    return (best_sum / n.clamp_min(1.0)).sum(), best[group]
+
+
 def variety_loss(samples: Tensor, target: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
     """Best-of-K (variety) loss: per actor, the lowest mean displacement error over the K samples.
 
@@ -180,7 +209,7 @@ def variety_loss(samples: Tensor, target: Tensor, valid: Tensor) -> tuple[Tensor
     return weighted_mean(best_error, valid.any(dim=-1)), best
 
 
-VARIETY_LOSSES: dict[str, Callable[[Tensor, Tensor, Tensor], tuple[Tensor, Tensor]]] = {
-    "ade": variety_loss, "sgan": sgan_variety_loss,
+VARIETY_LOSSES: dict[str, Callable[..., tuple[Tensor, Tensor]]] = {
+    "ade": variety_loss, "sgan": sgan_variety_loss, "sgan_window": sgan_window_variety_loss,
 }
-"""The variety losses by the name a task's ``variety_loss_form`` gives."""
+"""The variety losses by the name a task's ``variety_loss_form`` gives (``sgan_window`` also takes ``windows``)."""
