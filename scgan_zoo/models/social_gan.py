@@ -82,6 +82,19 @@ def _kaiming_linear(module: nn.Module) -> None:
 
 
 
+def group_members(groups: Tensor) -> Tensor:
+    """``[N, width]`` long: for each row of ``groups [N]`` (int ids), the rows of its group in order, then -1
+    (``width`` = the largest group)."""
+    N = groups.shape[0]
+    _, group = torch.unique(groups, return_inverse=True)
+    order = torch.argsort(group, stable=True)
+    sizes = torch.bincount(group)
+    starts = torch.cumsum(sizes, 0) - sizes
+    slot = torch.arange(int(sizes.max()), device=groups.device)
+    members = torch.where(slot[None, :] < sizes[:, None], order[(starts[:, None] + slot[None, :]).clamp_max(N - 1)], -1)
+    return members[group]
+
+
 class PoolHiddenNet(nn.Module):
     """Social-GAN's pooling module: ``(hidden [B, A, H], pos [B, A, 2], present [B, A]) -> [B, Q, D]``.
 
@@ -89,6 +102,11 @@ class PoolHiddenNet(nn.Module):
     as in sgan); zero rows for absent ``i``. MLP ``[embedding + H, mlp_dim, bottleneck_dim]``, ReLU
     after each layer. ``queries`` (default all ``A``) pools for the first ``Q`` agents only: the pairs,
     and so the cost, are ``B Q A`` instead of ``B A^2`` when only the target's vector is needed.
+
+    The MLP's first layer is linear in ``[embed(rel), h_j]``, and the embedding is linear in ``rel``: so it is
+    computed as ``A rel + (W_h h_j + c)`` (`first_layer`), the ``h_j`` part once per agent rather than once per
+    pair, and per pair only a 2-column product (the same function as the MLP on the concatenation; the
+    parameters, and so checkpoints, are unchanged).
     """
 
     def __init__(self, embedding_dim: int, hidden_dim: int, mlp_dim: int, bottleneck_dim: int) -> None:
@@ -96,14 +114,23 @@ class PoolHiddenNet(nn.Module):
         self.spatial_embedding = nn.Linear(2, embedding_dim)
         self.mlp = mlp(embedding_dim + hidden_dim, [mlp_dim], bottleneck_dim, activation="relu", final_activation=True)
 
+    def first_layer(self) -> tuple[Tensor, Tensor, Tensor]:
+        """The MLP's first Linear on ``[spatial_embedding(rel), h]`` as ``A rel + W_h h + c``: ``A [M, 2]`` (the
+        embedding composed in), ``W_h [M, H]``, ``c [M]``."""
+        lin, emb = self.mlp[0], self.spatial_embedding
+        E = emb.out_features
+        W_e, W_h = lin.weight[:, :E], lin.weight[:, E:]
+        return W_e @ emb.weight, W_h, lin.bias + W_e @ emb.bias
+
     def forward(self, hidden: Tensor, pos: Tensor, present: Tensor, queries: int | None = None) -> Tensor:
         B, A, H = hidden.shape
         Q = A if queries is None else queries
         if not 1 <= Q <= A:
             raise ValueError(f"PoolHiddenNet: queries must be in [1, {A}] (the agents), got {queries}")
+        W_rel, W_h, c = self.first_layer()
         rel = pos[:, None, :, :] - pos[:, :Q, None, :]  # [B, i < Q, j, 2] = p_j - p_i
-        x = torch.cat((self.spatial_embedding(rel), hidden[:, None].expand(B, Q, A, H)), dim=-1)
-        y = self.mlp(x).masked_fill(~present[:, None, :, None], torch.finfo(hidden.dtype).min)
+        x = torch.matmul(rel, W_rel.t()) + torch.addmm(c, hidden.reshape(B * A, H), W_h.t()).view(B, 1, A, -1)
+        y = self.mlp[1:](x).masked_fill(~present[:, None, :, None], torch.finfo(hidden.dtype).min)
         return y.amax(dim=2) * present[:, :Q, None].to(y.dtype)
 
     def pool_groups(self, hidden: Tensor, pos: Tensor, groups: Tensor, angle: Tensor | None = None) -> Tensor:
@@ -112,23 +139,16 @@ class PoolHiddenNet(nn.Module):
         agents. ``angle [N]`` (rad): each query's ``p_j - p_i`` is rotated by ``-angle_i`` first (into its own
         frame). The MLP runs on the ``sum_g n_g^2`` pairs only (no padding pairs); twice differentiable."""
         N = hidden.shape[0]
-        _, group = torch.unique(groups, return_inverse=True)
-        order = torch.argsort(group, stable=True)
-        sizes = torch.bincount(group)
-        starts = torch.cumsum(sizes, 0) - sizes
-        width = int(sizes.max())
-        slot = torch.arange(width, device=hidden.device)
-        # members[g, s]: the s-th row of group g (-1 past its size); row i's candidates are its group's members
-        in_group = slot[None, :] < sizes[:, None]
-        members = torch.where(in_group, order[(starts[:, None] + slot[None, :]).clamp_max(N - 1)], -1)
-        cand = members[group]  # [N, width]
+        cand = group_members(groups)  # [N, width]
+        width = cand.shape[1]
         mask = cand >= 0
         qi, si = mask.nonzero(as_tuple=True)
         j = cand[qi, si]
         rel = pos[j] - pos[qi]
         if angle is not None:
             rel = rotate(rel, -angle[qi])
-        y = self.mlp(torch.cat((self.spatial_embedding(rel), hidden[j]), dim=-1))
+        W_rel, W_h, c = self.first_layer()
+        y = self.mlp[1:](torch.matmul(rel, W_rel.t()) + torch.addmm(c, hidden, W_h.t())[j])
         out = y.new_full((N, width, y.shape[-1]), torch.finfo(y.dtype).min).index_put((qi, si), y)
         return out.amax(dim=1)
 
@@ -217,10 +237,47 @@ class SocialGANGenerator(nn.Module):
         world, steps, defined = sgan_frame_inputs(pos, valid, times, heading.to(pos))
         return world, valid, steps, defined, heading.to(pos)
 
+    def window_members(self, batch: Batch) -> Tensor | None:
+        """``[B]`` window indices when every sample's agents are exactly its window's samples in the batch, as
+        in a batch of whole windows (``data.batch_by: window``) of `scgan_zoo.data.windows` samples; else None.
+
+        Checked, not assumed: histories fully observed; each sample's observed neighbour rows fully observed,
+        as many as the other samples of its window, each at one of those samples' t_c position in the world
+        (within 1 mm, `Batch.actor_frames`)."""
+        if self.input_frame != "sgan" or self.pool_every_timestep or not batch.meta:
+            return None
+        if any("window" not in m or "origin_world" not in m or "heading_world" not in m for m in batch.meta):
+            return None
+        nbrs, nbrs_valid = batch.neighbors, batch.neighbors_valid
+        observed = nbrs_valid.any(dim=2)  # [B, N]
+        if not bool(batch.history_valid.all()) or not bool((nbrs_valid == observed[..., None]).all()):
+            return None
+        windows = batch.window_index(by="SocialGANGenerator")
+        sizes = torch.bincount(windows)
+        if not bool((observed.sum(1) == sizes[windows] - 1).all()):
+            return None
+        origin, heading = batch.actor_frames(by="SocialGANGenerator")
+        at_tc = origin[:, None] + rotate(nbrs[:, :, -1, :2].to(origin), heading)  # [B, N, 2] world
+        members = group_members(windows)  # [B, width]: the samples of each sample's window
+        # direct differences: cdist's matrix-product form loses millimetres at world coordinates of tens of metres
+        dist = torch.linalg.vector_norm(at_tc[:, :, None] - origin[members.clamp_min(0)][:, None], dim=-1)
+        dist = dist.masked_fill((members < 0)[:, None, :], float("inf")).amin(dim=2)
+        return windows if bool((dist[observed] < 1e-3).all()) else None
+
     def encode(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Noise-free part: decoder context ``[B, Q, Hd - noise_dim]``, last LSTM input (velocity, or step
         displacement in the sgan frame) ``[B, Q, 2]``, positions at t_c ``[B, Q, 2]``, active ``[B, Q]`` of the
-        agents that are decoded: all ``A`` with ``pool_every_timestep``, else the target alone (``Q = 1``)."""
+        agents that are decoded: all ``A`` with ``pool_every_timestep``, else the target alone (``Q = 1``).
+
+        In sgan's frame, with batches of whole windows (`window_members`), every pedestrian is the target of one
+        sample of the batch, and its LSTM inputs (world-axis step displacements) are the same in every sample
+        it appears in: so each is encoded once, as its own sample's target, and pooled over its window's
+        samples (`PoolHiddenNet.pool_groups` at their t_c positions), as sgan encodes each pedestrian of a
+        sequence once. The same function as encoding every sample's agents (up to float rounding of the frame
+        transforms), ``1 + N`` times fewer LSTM rows."""
+        windows = self.window_members(batch)
+        if windows is not None:
+            return self._encode_windows(batch, windows)
         pos, valid, vel, defined, _ = self.inputs(batch)
         B, A, S, _ = pos.shape
         emb = self.encoder_embedding(vel)
@@ -238,6 +295,25 @@ class SocialGANGenerator(nn.Module):
         pooled = self.pool_net(h, end_pos, active, queries=Q)
         context = self.context_mlp(torch.cat((h[:, :Q], pooled), dim=-1))
         return context, last_vel[:, :Q], end_pos[:, :Q], active[:, :Q]
+
+    def _encode_windows(self, batch: Batch, windows: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """`encode` of the targets alone, pooled over their windows (see there)."""
+        hist, hist_valid = batch.history[:, None, :, :2], batch.history_valid[:, None]
+        origin, heading = batch.actor_frames(by="SocialGANGenerator")
+        origin, heading = origin.to(hist), heading.to(hist)
+        pos = torch.where(hist_valid[..., None], hist, torch.zeros_like(hist))
+        _, steps, defined = sgan_frame_inputs(pos, hist_valid, history_times(pos.shape[2], self.history_dt), heading)
+        emb = self.encoder_embedding(steps[:, 0])  # [B, S, E]
+        h = pos.new_zeros(len(batch), self.encoder.hidden_size)
+        c = torch.zeros_like(h)
+        last = torch.zeros_like(pos[:, 0, 0])
+        for t in range(emb.shape[1]):
+            h, c = masked_lstm_step(self.encoder, emb[:, t], h, c, defined[:, 0, t])
+            last = torch.where(defined[:, 0, t, None], steps[:, 0, t], last)
+        pooled = self.pool_net.pool_groups(h, origin, windows.to(h.device))
+        context = self.context_mlp(torch.cat((h, pooled), dim=-1))
+        active = torch.ones(len(batch), 1, dtype=torch.bool, device=h.device)
+        return context[:, None], last[:, None], torch.zeros_like(last)[:, None], active
 
     def draw_noise(self, batch: Batch, num_samples: int, like: Tensor) -> Tensor:
         """``[B, num_samples, noise_dim]`` standard normal noise (``like``'s device and dtype): one draw per sample
