@@ -16,6 +16,21 @@ Social-GAN's 20 samples) or 20 samples per target without gradient (``--mode sam
 Prints JSON: seconds per step for each path, the speed-ups, and the largest difference of the step values
 (losses, or the samples' coordinate sums: the paths compute the same function with the same noise; the
 dense Social-LSTM's noise differs in sample mode, as it keeps the padding rows).
+
+``--mode fit`` times the real training iteration: ``trainer.fit`` of the task a config builds
+(``--config``, default the model's ETH/UCY one) over ``--batches`` preloaded training batches (``--batch-by
+window``: sgan's batches of ``--batch-size`` whole windows), each batch's wall time from a callback (the
+first, warm-up, left out of the means). It reports s/iteration, samples/s and the core-hours of the released
+budget (``--budget-iterations`` 9012 iterations of 64 windows, sgan's for SGAN-20VP-20; Social-LSTM given as
+many training windows: at 64 pedestrians a batch that is ``9012 * 64 * pedestrians per window / 64``
+iterations), the same for each reference path on the same batches from the same initial weights (``fit``
+references: ``per_sample_encoding``, every sample's agents encoded, and ``concat_pooling``, the pooling MLP on
+the concatenated pair features, for Social-GAN; ``previous`` / ``dense`` for Social-LSTM), with the largest
+parameter difference after the iterations (the paths train the same function; float rounding only), and
+with ``--profile`` the operators that took the most time::
+
+    python -m benchmarks.bench_social --mode fit --model social_gan_20vp20_released --data /tmp/eth_ucy/eth \
+        --batch-by window --batches 6 --threads 1 --profile
 """
 
 from __future__ import annotations
@@ -23,6 +38,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import tempfile
 import time
 from unittest import mock
 
@@ -31,8 +47,13 @@ import torch.nn.functional as F
 
 from scgan_zoo.data import TrajectoryDataModule
 from scgan_zoo.models import social_gan, social_lstm
-from scgan_zoo.models.social_gan import PoolHiddenNet, social_gan_20vp20
+from scgan_zoo.models.social_gan import PoolHiddenNet, SocialGANGenerator, social_gan_20vp20
 from scgan_zoo.models.social_lstm import SocialLSTM
+
+CONFIGS = {"social_lstm": "configs/models/social_lstm_eth_ucy.yaml",
+           "social_gan_20vp20": "configs/models/social_gan_20vp20.yaml",
+           "social_gan_20vp20_released": "configs/models/social_gan_20vp20_released.yaml"}
+RELEASED_ITERATIONS, RELEASED_WINDOWS_PER_BATCH = 9012, 64  # sgan's SGAN-20VP-20 budget: iterations of 64 windows
 
 
 def dense_agent_tracks(batch):
@@ -64,6 +85,153 @@ _pool_forward = PoolHiddenNet.forward
 def dense_pool(self, hidden, pos, present, queries=None):
     """`PoolHiddenNet.forward` for every agent, then the asked rows kept."""
     return _pool_forward(self, hidden, pos, present)[:, : queries or hidden.shape[1]]
+
+
+def concat_pool(self, hidden, pos, present, queries=None):
+    """`PoolHiddenNet.forward` before the split first layer: the MLP on ``[embed(p_j - p_i), h_j]`` per pair."""
+    B, A, H = hidden.shape
+    Q = A if queries is None else queries
+    rel = pos[:, None, :, :] - pos[:, :Q, None, :]
+    x = torch.cat((self.spatial_embedding(rel), hidden[:, None].expand(B, Q, A, H)), dim=-1)
+    y = self.mlp(x).masked_fill(~present[:, None, :, None], torch.finfo(hidden.dtype).min)
+    return y.amax(dim=2) * present[:, :Q, None].to(y.dtype)
+
+
+def concat_pool_groups(self, hidden, pos, groups, angle=None):
+    """`PoolHiddenNet.pool_groups` with the MLP on the concatenated pair features."""
+    from scgan_zoo.models.social_agents import rotate
+    from scgan_zoo.models.social_gan import group_members
+
+    cand = group_members(groups)
+    mask = cand >= 0
+    qi, si = mask.nonzero(as_tuple=True)
+    j = cand[qi, si]
+    rel = pos[j] - pos[qi]
+    if angle is not None:
+        rel = rotate(rel, -angle[qi])
+    y = self.mlp(torch.cat((self.spatial_embedding(rel), hidden[j]), dim=-1))
+    out = y.new_full((hidden.shape[0], cand.shape[1], y.shape[-1]), torch.finfo(y.dtype).min).index_put((qi, si), y)
+    return out.amax(dim=1)
+
+
+FIT_REFERENCES = {
+    "social_gan": {
+        "per_sample_encoding": (mock.patch.object(SocialGANGenerator, "window_members", lambda self, batch: None),),
+        "concat_pooling": (mock.patch.object(PoolHiddenNet, "forward", concat_pool),
+                           mock.patch.object(PoolHiddenNet, "pool_groups", concat_pool_groups)),
+    },
+    "social_lstm": {
+        "previous": (mock.patch.object(social_lstm, "masked_lstm_step", every_row_lstm_step),),
+        "dense": (mock.patch.object(social_lstm, "agent_tracks", dense_agent_tracks),
+                  mock.patch.object(SocialLSTM, "_step", dense_step)),
+    },
+}
+
+
+class _Batches:
+    """Preloaded batches as a training loader (one pass)."""
+
+    def __init__(self, batches: list) -> None:
+        self.batches = batches
+
+    def __iter__(self):
+        return iter(self.batches)
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+
+def fit_iterations(config: str, data: str, batches: list, threads: int, profile: bool) -> dict:
+    """``trainer.fit`` of ``config``'s task over ``batches`` (one iteration each): per-iteration seconds, the
+    final parameters and, with ``profile``, the operators with the most self CPU time."""
+    from lightning.pytorch.callbacks import Callback
+
+    from benchmarks.common import make_cli
+
+    args = ["--config", config, "--data.root", data, "--trainer.logger", "false", "--trainer.callbacks", "[]",
+            "--trainer.accelerator", "cpu", "--trainer.devices", "1", "--trainer.strategy", "auto",
+            "--trainer.enable_progress_bar", "false", "--trainer.enable_model_summary", "false",
+            "--trainer.max_steps", str(len(batches)), "--trainer.limit_val_batches", "0",
+            "--trainer.num_sanity_val_steps", "0", "--trainer.val_check_interval", "null",
+            "--trainer.default_root_dir", tempfile.mkdtemp(prefix="bench_social_"), "--data.num_workers", "0"]
+    cli = make_cli(args, threads)
+    times: list[float] = []
+
+    class Timer(Callback):
+        def on_train_batch_start(self, *_: object) -> None:
+            self.t0 = time.perf_counter()
+
+        def on_train_batch_end(self, *_: object) -> None:
+            times.append(time.perf_counter() - self.t0)
+
+    cli.trainer.callbacks.append(Timer())
+    top = None
+    if profile:
+        from torch.profiler import ProfilerActivity
+        from torch.profiler import profile as torch_profile
+
+        with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+            cli.trainer.fit(cli.model, train_dataloaders=_Batches(batches))
+        events = sorted(prof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)[:15]
+        total = sum(e.self_cpu_time_total for e in prof.key_averages())
+        top = [{"op": e.key, "self_s": round(e.self_cpu_time_total / 1e6, 3), "share": round(e.self_cpu_time_total / total, 3),
+                "calls": e.count} for e in events]
+    else:
+        cli.trainer.fit(cli.model, train_dataloaders=_Batches(batches))
+    params = {k: v.detach().clone() for k, v in cli.model.model.state_dict().items()}
+    return {"times": times, "params": params, "top_ops": top}
+
+
+def fit_report(a: argparse.Namespace) -> dict:
+    """``--mode fit``: the training iteration of the zoo's path and the references (module docstring)."""
+    from scgan_zoo.data.stream import count_windows
+
+    config = a.config or CONFIGS[a.model]
+    family = "social_lstm" if a.model == "social_lstm" else "social_gan"
+    dm = TrajectoryDataModule(root=a.data, batch_size=a.batch_size, num_workers=0, shuffle_buffer=a.shuffle_buffer,
+                              seed=0, batch_by=a.batch_by)
+    t0 = time.perf_counter()
+    batches = [b.to_float() for _, b in zip(range(a.batches), dm.train_dataloader(), strict=False)]
+    load_s = time.perf_counter() - t0
+    urls, counts = dm._split_urls("train")
+    windows = sum(count_windows(u) for u in urls)
+    per_window = sum(counts) / windows  # pedestrians (samples) per training window
+    samples = [len(b) for b in batches]
+    measured = slice(1, None) if len(batches) > 1 else slice(None)  # the first iteration warms up
+    budget_windows = a.budget_iterations * RELEASED_WINDOWS_PER_BATCH
+    # iterations that see the released budget's windows: batch_size windows a batch, or batch_size pedestrians
+    iterations = budget_windows / a.batch_size if a.batch_by == "window" else budget_windows * per_window / a.batch_size
+    result: dict = {
+        "model": a.model, "config": config, "mode": "fit", "data": a.data, "batch_by": a.batch_by,
+        "batch_size": a.batch_size, "threads": a.threads, "batches": len(batches), "samples_per_batch": samples,
+        "train_samples": sum(counts), "train_windows": windows, "pedestrians_per_window": round(per_window, 2),
+        "budget": f"{a.budget_iterations} iterations of {RELEASED_WINDOWS_PER_BATCH} windows = {budget_windows} windows",
+        "budget_iterations_at_this_batch": round(iterations), "load_s": round(load_s, 1),
+        "note": "shared machine: wall times are noisy (other processes); compare paths of one run only",
+    }
+
+    def summary(run: dict) -> dict:
+        t = run["times"][measured]
+        s_iter = sum(t) / len(t)
+        return {"s_per_iteration": round(s_iter, 3), "s_per_iteration_each": [round(x, 3) for x in run["times"]],
+                "samples_per_s": round(sum(samples[measured]) / sum(t), 1),
+                "budget_core_hours": round(s_iter * iterations * a.threads / 3600, 2)}
+
+    zoo = fit_iterations(config, a.data, batches, a.threads, a.profile)
+    result["zoo"] = summary(zoo)
+    if zoo["top_ops"]:
+        result["zoo"]["top_ops"] = zoo["top_ops"]
+    refs = FIT_REFERENCES[family]
+    for name in a.references if a.references is not None else refs:
+        with contextlib.ExitStack() as stack:
+            for patch in refs[name]:
+                stack.enter_context(patch)
+            ref = fit_iterations(config, a.data, batches, a.threads, profile=False)
+        result[name] = summary(ref)
+        result[name]["speedup_of_zoo"] = round(result[name]["s_per_iteration"] / result["zoo"]["s_per_iteration"], 2)
+        result[name]["max_parameter_difference"] = max(
+            float((zoo["params"][k] - v).abs().max()) for k, v in ref["params"].items() if v.is_floating_point())
+    return result
 
 
 def time_steps(step_fn, model: torch.nn.Module, batches: list, repeats: int) -> tuple[float, list[float]]:
@@ -110,13 +278,28 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument("--neighborhood-size", type=float, default=2.0)
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--model", choices=("social_lstm", "social_gan_20vp20"), default="social_lstm")
-    p.add_argument("--mode", choices=("train", "sample"), default="train",
-                   help="train: the loss forward + backward; sample: 20 samples per target without gradient (evaluation)")
-    p.add_argument("--references", nargs="*", choices=("previous", "dense"), default=None,
+    p.add_argument("--model", choices=("social_lstm", "social_gan_20vp20", "social_gan_20vp20_released"),
+                   default="social_lstm")
+    p.add_argument("--mode", choices=("train", "sample", "fit"), default="train",
+                   help="train: the loss forward + backward; sample: 20 samples per target without gradient "
+                        "(evaluation); fit: the task's training iteration (module docstring)")
+    p.add_argument("--references", nargs="*", default=None,
+                   choices=("previous", "dense", "per_sample_encoding", "concat_pooling"),
                    help="the paths to time against the zoo's (default: all of the model's)")
+    p.add_argument("--config", default=None, help="fit: the config (default: the model's ETH/UCY config)")
+    p.add_argument("--batch-by", choices=("sample", "window"), default="sample",
+                   help="fit: batches of --batch-size pedestrians or of --batch-size whole windows (sgan's)")
+    p.add_argument("--shuffle-buffer", type=int, default=2000, help="fit: the loader's shuffle buffer")
+    p.add_argument("--budget-iterations", type=int, default=RELEASED_ITERATIONS,
+                   help="fit: the released budget, iterations of 64 windows (SGAN-20VP-20: 9012)")
+    p.add_argument("--profile", action="store_true", help="fit: also list the operators that took the most time")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
+    if a.mode == "fit":
+        print(json.dumps(fit_report(a), indent=2))
+        return
+    if a.model == "social_gan_20vp20_released":
+        p.error("--model social_gan_20vp20_released: only with --mode fit")
     dm = TrajectoryDataModule(root=a.data, batch_size=a.batch_size, num_workers=0, shuffle_buffer=2000, seed=0)
     loader = {"train": dm.train_dataloader, "val": dm.val_dataloader, "test": dm.test_dataloader}[a.split]()
     batches = [b for _, b in zip(range(a.batches), loader, strict=False)]  # the loader is longer

@@ -69,8 +69,12 @@ from benchmarks.common import (
 
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 MODELS = ("social_gan_20vp20", "social_lstm_eth_ucy", "constant_velocity", "linear_fit")
+# Social-GAN trained as sgan trained the released models (batches of whole windows, global noise and critic, sgan's
+# input frame): run on request (--models), tabled where it has runs.
+OPTIONAL_MODELS = ("social_gan_20vp20_released",)
 UNTRAINED = {"constant_velocity", "linear_fit"}
 DISPLAY = {"social_gan_20vp20": "Social-GAN (SGAN-20VP-20 settings)", "social_lstm_eth_ucy": "Social-LSTM",
+           "social_gan_20vp20_released": "Social-GAN (trained as sgan: windows, global noise and critic)",
            "constant_velocity": "Constant velocity", "linear_fit": "Linear"}
 # ADE / FDE (m), best of 20, 12 predicted steps: the SGAN-20VP-20 models released with the Social-GAN code,
 # as ../shared/data/eth_ucy/README.md lists them.
@@ -342,6 +346,11 @@ def collect(out: Path) -> dict[tuple[str, str], dict[str, Any]]:
     return runs
 
 
+def tabled(runs: dict[tuple[str, str], dict[str, Any]]) -> list[str]:
+    """The models of the tables: `MODELS`, and the `OPTIONAL_MODELS` that have runs."""
+    return [*MODELS, *(m for m in OPTIONAL_MODELS if any(mm == m for _, mm in runs))]
+
+
 def write_tables(out: Path, runs: dict[tuple[str, str], dict[str, Any]], scenes: list[str], models: list[str]) -> None:
     """``table.md`` (models x scenes, ADE / FDE, their mean, the published SGAN-20VP-20 row and the gap of
     ours) and ``table.csv`` (one row per scene and model)."""
@@ -387,12 +396,13 @@ def write_tables(out: Path, runs: dict[tuple[str, str], dict[str, Any]], scenes:
         steps = sorted({r["training_batches"] for (_, mm), r in runs.items() if mm == m and r.get("training_batches")})
         if steps:
             budgets.append(f"{DISPLAY.get(m, m)} {', '.join(map(str, steps))}")
+    windows_note = " (of 64 windows for the Social-GAN trained as sgan)" if "social_gan_20vp20_released" in models else ""
     text = ("### ETH/UCY (leave-one-out), ADE / FDE (m), best of 20, Social-GAN's convention\n\n"
             "Per window, the sample with the lowest error summed over its pedestrians, then averaged over "
             "pedestrians (`WindowMinDisplacementError`; Social-GAN's noise is drawn once per window and sample, as "
             "sgan's global noise, so its samples are joint ones of the window); 8 observed and 12 predicted steps "
             "at 0.4 s. Training "
-            f"batches of 64 pedestrians: {'; '.join(budgets) or '-'}; the "
+            f"batches of 64 pedestrians{windows_note}: {'; '.join(budgets) or '-'}; the "
             f"checkpoint with the lowest validation `{SELECT_METRIC}` (per-pedestrian best of 20). Gap: "
             "100 (ours - published) / published. Social-LSTM's mean roll-out (every agent follows its predicted "
             "means) is its one prediction, to compare with the S-LSTM row of the Social-GAN paper's Table 1, a "
@@ -448,7 +458,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "scgan_zoo_eth_ucy",
                    help="checkpoints (a run resumes from its last one)")
     p.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
-    p.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
+    p.add_argument("--models", nargs="+", default=list(MODELS), choices=[*MODELS, *OPTIONAL_MODELS])
     p.add_argument("--steps", type=int, default=9012, help="training batches per trained model (SGAN-20VP-20: 9012)")
     p.add_argument("--val-every", type=int, default=1000, help="training batches between validations (selection)")
     p.add_argument("--val-batches", type=float, default=1.0,
@@ -471,9 +481,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         data_root = convert_scene(opts.root, opts.data_dir, scene, opts.workers)
         for model in opts.models:
             run_one(scene, model, opts, data_root, out)
-            write_tables(out, collect(out), list(SCENES), list(MODELS))  # a killed script leaves its tables
+            write_tables(out, collect(out), list(SCENES), tabled(collect(out)))  # a killed script leaves its tables
     runs = collect(out)
-    write_tables(out, runs, list(SCENES), list(MODELS))
+    write_tables(out, runs, list(SCENES), tabled(runs))
     exported = [export(s, out, opts.data_dir / s) for s in opts.scenes] if opts.export else []
     summary = {f"{s}.{m}": {k: round(r["metrics"][k], 4) for k in ("ade", "fde", "ade_per_actor", "fde_per_actor")}
                for (s, m), r in sorted(runs.items())}
