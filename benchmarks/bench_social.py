@@ -24,10 +24,10 @@ first, warm-up, left out of the means). It reports s/iteration, samples/s and th
 budget (``--budget-iterations`` 9012 iterations of 64 windows, sgan's for SGAN-20VP-20; Social-LSTM given as
 many training windows: at 64 pedestrians a batch that is ``9012 * 64 * pedestrians per window / 64``
 iterations), the same for each reference path on the same batches from the same initial weights (``fit``
-references: ``per_sample_encoding``, every sample's agents encoded, and ``concat_pooling``, the pooling MLP on
-the concatenated pair features, for Social-GAN; ``previous`` / ``dense`` for Social-LSTM), with the largest
-parameter difference after the iterations (the paths train the same function; float rounding only), and
-with ``--profile`` the operators that took the most time::
+references: ``per_sample_encoding``, every sample's agents encoded, for Social-GAN; ``previous`` / ``dense``
+for Social-LSTM), with the largest parameter difference after the iterations (the paths train the same
+function; float rounding only), and with ``--profile`` the operators that took the most time (in one more,
+untimed, run: the profiler's overhead stays out of the timings)::
 
     python -m benchmarks.bench_social --mode fit --model social_gan_20vp20_released --data /tmp/eth_ucy/eth \
         --batch-by window --batches 6 --threads 1 --profile
@@ -87,38 +87,9 @@ def dense_pool(self, hidden, pos, present, queries=None):
     return _pool_forward(self, hidden, pos, present)[:, : queries or hidden.shape[1]]
 
 
-def concat_pool(self, hidden, pos, present, queries=None):
-    """`PoolHiddenNet.forward` before the split first layer: the MLP on ``[embed(p_j - p_i), h_j]`` per pair."""
-    B, A, H = hidden.shape
-    Q = A if queries is None else queries
-    rel = pos[:, None, :, :] - pos[:, :Q, None, :]
-    x = torch.cat((self.spatial_embedding(rel), hidden[:, None].expand(B, Q, A, H)), dim=-1)
-    y = self.mlp(x).masked_fill(~present[:, None, :, None], torch.finfo(hidden.dtype).min)
-    return y.amax(dim=2) * present[:, :Q, None].to(y.dtype)
-
-
-def concat_pool_groups(self, hidden, pos, groups, angle=None):
-    """`PoolHiddenNet.pool_groups` with the MLP on the concatenated pair features."""
-    from scgan_zoo.models.social_agents import rotate
-    from scgan_zoo.models.social_gan import group_members
-
-    cand = group_members(groups)
-    mask = cand >= 0
-    qi, si = mask.nonzero(as_tuple=True)
-    j = cand[qi, si]
-    rel = pos[j] - pos[qi]
-    if angle is not None:
-        rel = rotate(rel, -angle[qi])
-    y = self.mlp(torch.cat((self.spatial_embedding(rel), hidden[j]), dim=-1))
-    out = y.new_full((hidden.shape[0], cand.shape[1], y.shape[-1]), torch.finfo(y.dtype).min).index_put((qi, si), y)
-    return out.amax(dim=1)
-
-
 FIT_REFERENCES = {
     "social_gan": {
         "per_sample_encoding": (mock.patch.object(SocialGANGenerator, "window_members", lambda self, batch: None),),
-        "concat_pooling": (mock.patch.object(PoolHiddenNet, "forward", concat_pool),
-                           mock.patch.object(PoolHiddenNet, "pool_groups", concat_pool_groups)),
     },
     "social_lstm": {
         "previous": (mock.patch.object(social_lstm, "masked_lstm_step", every_row_lstm_step),),
@@ -217,10 +188,8 @@ def fit_report(a: argparse.Namespace) -> dict:
                 "samples_per_s": round(sum(samples[measured]) / sum(t), 1),
                 "budget_core_hours": round(s_iter * iterations * a.threads / 3600, 2)}
 
-    zoo = fit_iterations(config, a.data, batches, a.threads, a.profile)
+    zoo = fit_iterations(config, a.data, batches, a.threads, profile=False)
     result["zoo"] = summary(zoo)
-    if zoo["top_ops"]:
-        result["zoo"]["top_ops"] = zoo["top_ops"]
     refs = FIT_REFERENCES[family]
     for name in a.references if a.references is not None else refs:
         with contextlib.ExitStack() as stack:
@@ -231,6 +200,8 @@ def fit_report(a: argparse.Namespace) -> dict:
         result[name]["speedup_of_zoo"] = round(result[name]["s_per_iteration"] / result["zoo"]["s_per_iteration"], 2)
         result[name]["max_parameter_difference"] = max(
             float((zoo["params"][k] - v).abs().max()) for k, v in ref["params"].items() if v.is_floating_point())
+    if a.profile:
+        result["zoo_top_ops"] = fit_iterations(config, a.data, batches, a.threads, profile=True)["top_ops"]
     return result
 
 
@@ -284,7 +255,7 @@ def main() -> None:
                    help="train: the loss forward + backward; sample: 20 samples per target without gradient "
                         "(evaluation); fit: the task's training iteration (module docstring)")
     p.add_argument("--references", nargs="*", default=None,
-                   choices=("previous", "dense", "per_sample_encoding", "concat_pooling"),
+                   choices=("previous", "dense", "per_sample_encoding"),
                    help="the paths to time against the zoo's (default: all of the model's)")
     p.add_argument("--config", default=None, help="fit: the config (default: the model's ETH/UCY config)")
     p.add_argument("--batch-by", choices=("sample", "window"), default="sample",

@@ -102,11 +102,6 @@ class PoolHiddenNet(nn.Module):
     as in sgan); zero rows for absent ``i``. MLP ``[embedding + H, mlp_dim, bottleneck_dim]``, ReLU
     after each layer. ``queries`` (default all ``A``) pools for the first ``Q`` agents only: the pairs,
     and so the cost, are ``B Q A`` instead of ``B A^2`` when only the target's vector is needed.
-
-    The MLP's first layer is linear in ``[embed(rel), h_j]``, and the embedding is linear in ``rel``: so it is
-    computed as ``A rel + (W_h h_j + c)`` (`first_layer`), the ``h_j`` part once per agent rather than once per
-    pair, and per pair only a 2-column product (the same function as the MLP on the concatenation; the
-    parameters, and so checkpoints, are unchanged).
     """
 
     def __init__(self, embedding_dim: int, hidden_dim: int, mlp_dim: int, bottleneck_dim: int) -> None:
@@ -114,23 +109,14 @@ class PoolHiddenNet(nn.Module):
         self.spatial_embedding = nn.Linear(2, embedding_dim)
         self.mlp = mlp(embedding_dim + hidden_dim, [mlp_dim], bottleneck_dim, activation="relu", final_activation=True)
 
-    def first_layer(self) -> tuple[Tensor, Tensor, Tensor]:
-        """The MLP's first Linear on ``[spatial_embedding(rel), h]`` as ``A rel + W_h h + c``: ``A [M, 2]`` (the
-        embedding composed in), ``W_h [M, H]``, ``c [M]``."""
-        lin, emb = self.mlp[0], self.spatial_embedding
-        E = emb.out_features
-        W_e, W_h = lin.weight[:, :E], lin.weight[:, E:]
-        return W_e @ emb.weight, W_h, lin.bias + W_e @ emb.bias
-
     def forward(self, hidden: Tensor, pos: Tensor, present: Tensor, queries: int | None = None) -> Tensor:
         B, A, H = hidden.shape
         Q = A if queries is None else queries
         if not 1 <= Q <= A:
             raise ValueError(f"PoolHiddenNet: queries must be in [1, {A}] (the agents), got {queries}")
-        W_rel, W_h, c = self.first_layer()
         rel = pos[:, None, :, :] - pos[:, :Q, None, :]  # [B, i < Q, j, 2] = p_j - p_i
-        x = torch.matmul(rel, W_rel.t()) + torch.addmm(c, hidden.reshape(B * A, H), W_h.t()).view(B, 1, A, -1)
-        y = self.mlp[1:](x).masked_fill(~present[:, None, :, None], torch.finfo(hidden.dtype).min)
+        x = torch.cat((self.spatial_embedding(rel), hidden[:, None].expand(B, Q, A, H)), dim=-1)
+        y = self.mlp(x).masked_fill(~present[:, None, :, None], torch.finfo(hidden.dtype).min)
         return y.amax(dim=2) * present[:, :Q, None].to(y.dtype)
 
     def pool_groups(self, hidden: Tensor, pos: Tensor, groups: Tensor, angle: Tensor | None = None) -> Tensor:
@@ -147,8 +133,7 @@ class PoolHiddenNet(nn.Module):
         rel = pos[j] - pos[qi]
         if angle is not None:
             rel = rotate(rel, -angle[qi])
-        W_rel, W_h, c = self.first_layer()
-        y = self.mlp[1:](torch.matmul(rel, W_rel.t()) + torch.addmm(c, hidden, W_h.t())[j])
+        y = self.mlp(torch.cat((self.spatial_embedding(rel), hidden[j]), dim=-1))
         out = y.new_full((N, width, y.shape[-1]), torch.finfo(y.dtype).min).index_put((qi, si), y)
         return out.amax(dim=1)
 

@@ -1,12 +1,11 @@
-"""Social-GAN's fast paths (issue 28 item 2) compute the function of the paths they replace: the pooling MLP's
-first layer split per agent, and sgan-frame window batches encoded once per pedestrian."""
+"""Social-GAN's fast path (issue 28 item 2) computes the function of the path it replaces: sgan-frame batches of
+whole windows encoded once per pedestrian."""
 
 from __future__ import annotations
 
-import pytest
 import torch
 
-from scgan_zoo.models.social_gan import PoolHiddenNet, SocialGANGenerator, group_members
+from scgan_zoo.models.social_gan import SocialGANGenerator, group_members
 from scgan_zoo.schema import ETH_UCY_LAYOUT
 from tests.models._social import window_batch
 
@@ -15,31 +14,6 @@ def generator(**kw) -> SocialGANGenerator:
     args = {"embedding_dim": 8, "encoder_hidden_dim": 12, "decoder_hidden_dim": 12, "mlp_dim": 16,
             "bottleneck_dim": 8, "pool_mlp_dim": 16, "noise_dim": 4, "time_layout": ETH_UCY_LAYOUT}
     return SocialGANGenerator(**{**args, **kw})
-
-
-def concat_pooling(net: PoolHiddenNet, hidden, pos, present, queries=None):
-    """The pooling as written before the split first layer: the MLP on ``[embed(p_j - p_i), h_j]``."""
-    B, A, H = hidden.shape
-    Q = queries or A
-    rel = pos[:, None, :, :] - pos[:, :Q, None, :]
-    x = torch.cat((net.spatial_embedding(rel), hidden[:, None].expand(B, Q, A, H)), dim=-1)
-    y = net.mlp(x).masked_fill(~present[:, None, :, None], torch.finfo(hidden.dtype).min)
-    return y.amax(dim=2) * present[:, :Q, None].to(y.dtype)
-
-
-@pytest.mark.parametrize("queries", [None, 1, 4])
-def test_split_first_layer_pooling_equals_the_mlp_on_the_concatenation(queries):
-    torch.manual_seed(0)
-    net = PoolHiddenNet(embedding_dim=6, hidden_dim=5, mlp_dim=32, bottleneck_dim=7)
-    hidden, pos = torch.randn(3, 9, 5, requires_grad=True), torch.randn(3, 9, 2) * 4
-    present = torch.rand(3, 9) > 0.3
-    present[:, 0] = True
-    new, old = net(hidden, pos, present, queries=queries), concat_pooling(net, hidden, pos, present, queries)
-    torch.testing.assert_close(new, old, atol=1e-5, rtol=1e-5)
-    g_new = torch.autograd.grad(new.square().sum(), [hidden, *net.parameters()])
-    g_old = torch.autograd.grad(old.square().sum(), [hidden, *net.parameters()])
-    for a, b in zip(g_new, g_old, strict=True):
-        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-4)
 
 
 def test_group_members_lists_each_rows_group():
