@@ -242,12 +242,14 @@ class SocialGANGenerator(nn.Module):
         if not bool((observed.sum(1) == sizes[windows] - 1).all()):
             return None
         origin, heading = batch.actor_frames(by="SocialGANGenerator")
-        at_tc = origin[:, None] + rotate(nbrs[:, :, -1, :2].to(origin), heading)  # [B, N, 2] world
-        members = group_members(windows)  # [B, width]: the samples of each sample's window
-        # direct differences: cdist's matrix-product form loses millimetres at world coordinates of tens of metres
-        dist = torch.linalg.vector_norm(at_tc[:, :, None] - origin[members.clamp_min(0)][:, None], dim=-1)
-        dist = dist.masked_fill((members < 0)[:, None, :], float("inf")).amin(dim=2)
-        return windows if bool((dist[observed] < 1e-3).all()) else None
+        b, k = observed.nonzero(as_tuple=True)  # the observed neighbour rows
+        at_tc = origin[b] + rotate(nbrs[b, k, -1, :2].to(origin), heading[b])  # [M, 2] world
+        cand = group_members(windows)[b]  # [M, width]: the samples of each row's window
+        # squared differences written out (cdist's matrix-product form loses millimetres at world coordinates of
+        # tens of metres; vector_norm over a last dimension of 2 is slow)
+        d = at_tc[:, None, :] - origin[cand.clamp_min(0)]
+        sq = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]).masked_fill(cand < 0, float("inf"))
+        return windows if bool((sq.amin(dim=1) < 1e-6).all()) else None
 
     def encode(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Noise-free part: decoder context ``[B, Q, Hd - noise_dim]``, last LSTM input (velocity, or step
