@@ -21,7 +21,7 @@ dense Social-LSTM's noise differs in sample mode, as it keeps the padding rows).
 (``--config``, default the model's ETH/UCY one) over ``--batches`` preloaded training batches (``--batch-by
 window``: sgan's batches of ``--batch-size`` whole windows), each batch's wall time from a callback (the
 first, warm-up, left out of the means). It reports s/iteration, samples/s and the core-hours of the released
-budget (``--budget-iterations`` 9012 iterations of 64 windows, sgan's for SGAN-20VP-20; Social-LSTM given as
+budget from the process CPU time (``--budget-iterations`` 9012 iterations of 64 windows, sgan's for SGAN-20VP-20; Social-LSTM given as
 many training windows: at 64 pedestrians a batch that is ``9012 * 64 * pedestrians per window / 64``
 iterations), the same for each reference path on the same batches from the same initial weights (``fit``
 references: ``per_sample_encoding``, every sample's agents encoded, for Social-GAN; ``previous`` / ``dense``
@@ -127,13 +127,15 @@ def fit_iterations(config: str, data: str, batches: list, threads: int, profile:
             "--trainer.default_root_dir", tempfile.mkdtemp(prefix="bench_social_"), "--data.num_workers", "0"]
     cli = make_cli(args, threads)
     times: list[float] = []
+    cpu: list[float] = []
 
     class Timer(Callback):
         def on_train_batch_start(self, *_: object) -> None:
-            self.t0 = time.perf_counter()
+            self.t0, self.c0 = time.perf_counter(), time.process_time()
 
         def on_train_batch_end(self, *_: object) -> None:
             times.append(time.perf_counter() - self.t0)
+            cpu.append(time.process_time() - self.c0)
 
     cli.trainer.callbacks.append(Timer())
     top = None
@@ -150,7 +152,7 @@ def fit_iterations(config: str, data: str, batches: list, threads: int, profile:
     else:
         cli.trainer.fit(cli.model, train_dataloaders=_Batches(batches))
     params = {k: v.detach().clone() for k, v in cli.model.model.state_dict().items()}
-    return {"times": times, "params": params, "top_ops": top}
+    return {"times": times, "cpu": cpu, "params": params, "top_ops": top}
 
 
 def fit_report(a: argparse.Namespace) -> dict:
@@ -178,15 +180,21 @@ def fit_report(a: argparse.Namespace) -> dict:
         "train_samples": sum(counts), "train_windows": windows, "pedestrians_per_window": round(per_window, 2),
         "budget": f"{a.budget_iterations} iterations of {RELEASED_WINDOWS_PER_BATCH} windows = {budget_windows} windows",
         "budget_iterations_at_this_batch": round(iterations), "load_s": round(load_s, 1),
-        "note": "shared machine: wall times are noisy (other processes); compare paths of one run only",
+        "note": "shared machine: wall times are noisy (other processes wait for the cores too); the core-hours and "
+                "speed-ups are from the process CPU time (one thread), the wall-time figures beside them",
     }
 
     def summary(run: dict) -> dict:
-        t = run["times"][measured]
-        s_iter = sum(t) / len(t)
+        t, c = run["times"][measured], run["cpu"][measured]
+        s_iter, cpu_iter = sum(t) / len(t), sum(c) / len(c)
+        # core-hours from the process's CPU time (on a shared machine the wall time also counts the waits for a
+        # core; at one thread the CPU time is the work), the wall-time figure beside it
         return {"s_per_iteration": round(s_iter, 3), "s_per_iteration_each": [round(x, 3) for x in run["times"]],
+                "cpu_s_per_iteration": round(cpu_iter, 3), "cpu_s_per_iteration_each": [round(x, 3) for x in run["cpu"]],
                 "samples_per_s": round(sum(samples[measured]) / sum(t), 1),
-                "budget_core_hours": round(s_iter * iterations * a.threads / 3600, 2)}
+                "samples_per_cpu_s": round(sum(samples[measured]) / sum(c), 1),
+                "budget_core_hours": round(cpu_iter * iterations / 3600, 2),
+                "budget_hours_wall": round(s_iter * iterations / 3600, 2)}
 
     zoo = fit_iterations(config, a.data, batches, a.threads, profile=False)
     result["zoo"] = summary(zoo)
@@ -197,7 +205,8 @@ def fit_report(a: argparse.Namespace) -> dict:
                 stack.enter_context(patch)
             ref = fit_iterations(config, a.data, batches, a.threads, profile=False)
         result[name] = summary(ref)
-        result[name]["speedup_of_zoo"] = round(result[name]["s_per_iteration"] / result["zoo"]["s_per_iteration"], 2)
+        result[name]["speedup_of_zoo"] = round(result[name]["cpu_s_per_iteration"] / result["zoo"]["cpu_s_per_iteration"], 2)
+        result[name]["speedup_of_zoo_wall"] = round(result[name]["s_per_iteration"] / result["zoo"]["s_per_iteration"], 2)
         result[name]["max_parameter_difference"] = max(
             float((zoo["params"][k] - v).abs().max()) for k, v in ref["params"].items() if v.is_floating_point())
     if a.profile:

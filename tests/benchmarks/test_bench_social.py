@@ -39,7 +39,8 @@ def test_fit_mode_times_the_training_iteration_and_its_reference(tiny_windows: P
     assert r["budget_iterations_at_this_batch"] == 9012 * 64 // 2  # batches of 2 windows
     zoo, ref = r["zoo"], r["per_sample_encoding"]
     assert len(zoo["s_per_iteration_each"]) == 2 and zoo["s_per_iteration"] == zoo["s_per_iteration_each"][1]
-    hours = zoo["s_per_iteration"] * 9012 * 64 / 2 / 3600
+    assert zoo["cpu_s_per_iteration"] == zoo["cpu_s_per_iteration_each"][1] > 0
+    hours = zoo["cpu_s_per_iteration"] * 9012 * 64 / 2 / 3600  # from the CPU time (one thread)
     assert zoo["budget_core_hours"] == pytest.approx(hours, rel=2e-3, abs=0.01)  # s_per_iteration is rounded
     assert ref["max_parameter_difference"] < 1e-5  # the per-sample path trains the same function
 
