@@ -41,7 +41,7 @@ def test_fit_mode_times_the_training_iteration_and_its_reference(tiny_windows: P
     assert len(zoo["s_per_iteration_each"]) == 2 and zoo["s_per_iteration"] == zoo["s_per_iteration_each"][1]
     assert zoo["cpu_s_per_iteration"] == zoo["cpu_s_per_iteration_each"][1] > 0
     hours = zoo["cpu_s_per_iteration"] * 9012 * 64 / 2 / 3600  # from the CPU time (one thread)
-    assert zoo["budget_core_hours"] == pytest.approx(hours, rel=2e-3, abs=0.01)  # s_per_iteration is rounded
+    assert zoo["budget_core_hours"] == pytest.approx(hours, rel=1e-2, abs=0.01)  # the seconds are rounded
     assert ref["max_parameter_difference"] < 1e-5  # the per-sample path trains the same function
 
 
