@@ -190,7 +190,7 @@ def fit_report(a: argparse.Namespace) -> dict:
         # core-hours from the process's CPU time (on a shared machine the wall time also counts the waits for a
         # core; at one thread the CPU time is the work), the wall-time figure beside it
         return {"s_per_iteration": round(s_iter, 3), "s_per_iteration_each": [round(x, 3) for x in run["times"]],
-                "cpu_s_per_iteration": round(cpu_iter, 4), "cpu_s_per_iteration_each": [round(x, 3) for x in run["cpu"]],
+                "cpu_s_per_iteration": round(cpu_iter, 4), "cpu_s_per_iteration_each": [round(x, 4) for x in run["cpu"]],
                 "samples_per_s": round(sum(samples[measured]) / sum(t), 1),
                 "samples_per_cpu_s": round(sum(samples[measured]) / sum(c), 1),
                 "budget_core_hours": round(cpu_iter * iterations / 3600, 2),
