@@ -24,8 +24,8 @@ first, warm-up, left out of the means). It reports s/iteration, samples/s and th
 budget from the process CPU time (``--budget-iterations`` 9012 iterations of 64 windows, sgan's for SGAN-20VP-20; Social-LSTM given as
 many training windows: at 64 pedestrians a batch that is ``9012 * 64 * pedestrians per window / 64``
 iterations), the same for each reference path on the same batches from the same initial weights (``fit``
-references: ``per_sample_encoding``, every sample's agents encoded, for Social-GAN; ``previous`` / ``dense``
-for Social-LSTM), with the largest parameter difference after the iterations (the paths train the same
+references: ``per_sample_encoding``, every sample's agents encoded, for Social-GAN; ``indexed_blocks`` (the
+social embedding's weight indexed per cell), ``previous`` / ``dense`` for Social-LSTM), with the largest parameter difference after the iterations (the paths train the same
 function; float rounding only), and with ``--profile`` the operators that took the most time (in one more,
 untimed, run: the profiler's overhead stays out of the timings)::
 
@@ -87,11 +87,22 @@ def dense_pool(self, hidden, pos, present, queries=None):
     return _pool_forward(self, hidden, pos, present)[:, : queries or hidden.shape[1]]
 
 
+class IndexedBlocks:
+    """`social_lstm.cell_blocks` as before: each cell's block indexed from the weight (``weight[:, c]``)."""
+
+    def __init__(self, weight: torch.Tensor) -> None:
+        self.weight = weight
+
+    def __getitem__(self, c: int) -> torch.Tensor:
+        return self.weight[:, c]
+
+
 FIT_REFERENCES = {
     "social_gan": {
         "per_sample_encoding": (mock.patch.object(SocialGANGenerator, "window_members", lambda self, batch: None),),
     },
     "social_lstm": {
+        "indexed_blocks": (mock.patch.object(social_lstm, "cell_blocks", lambda w: IndexedBlocks(w)),),
         "previous": (mock.patch.object(social_lstm, "masked_lstm_step", every_row_lstm_step),),
         "dense": (mock.patch.object(social_lstm, "agent_tracks", dense_agent_tracks),
                   mock.patch.object(SocialLSTM, "_step", dense_step)),
@@ -264,7 +275,7 @@ def main() -> None:
                    help="train: the loss forward + backward; sample: 20 samples per target without gradient "
                         "(evaluation); fit: the task's training iteration (module docstring)")
     p.add_argument("--references", nargs="*", default=None,
-                   choices=("previous", "dense", "per_sample_encoding"),
+                   choices=("previous", "dense", "per_sample_encoding", "indexed_blocks"),
                    help="the paths to time against the zoo's (default: all of the model's)")
     p.add_argument("--config", default=None, help="fit: the config (default: the model's ETH/UCY config)")
     p.add_argument("--batch-by", choices=("sample", "window"), default="sample",

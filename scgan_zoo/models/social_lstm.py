@@ -87,6 +87,13 @@ def social_tensor(pos: Tensor, hidden: Tensor, present: Tensor, neighborhood_siz
     return torch.einsum("bijc,bjh->bich", onehot, hidden)
 
 
+def cell_blocks(weight: Tensor) -> tuple[Tensor, ...]:
+    """The ``[E, H]`` blocks of the social embedding's weight ``[E, cells, H]``, one per cell, by one unbind: its
+    backward stacks the blocks' gradients once, where indexing a block per cell (``weight[:, c]``) made each
+    backward fill a zero tensor of the whole weight (half of a training step on ETH/UCY batches)."""
+    return weight.unbind(1)
+
+
 def embedded_social_tensor(
     pos: Tensor, hidden: Tensor, present: Tensor, neighborhood_size: float, grid_size: int, embedding: nn.Linear
 ) -> Tensor:
@@ -110,8 +117,8 @@ def embedded_social_tensor(
     rows, cells = keys // G2, keys % G2
     order = torch.argsort(cells, stable=True)  # entries grouped by cell index
     cell_ids, counts = torch.unique_consecutive(cells[order], return_counts=True)
-    blocks = embedding.weight.view(E, G2, H)
-    parts = [summed[idx] @ blocks[:, c].T for c, idx in zip(cell_ids.tolist(), order.split(counts.tolist()), strict=True)]
+    blocks = cell_blocks(embedding.weight.view(E, G2, H))
+    parts = [summed[idx] @ blocks[c].T for c, idx in zip(cell_ids.tolist(), order.split(counts.tolist()), strict=True)]
     base = embedding.bias if embedding.bias is not None else hidden.new_zeros(E)
     out = base.expand(B * A, E)
     if parts:
