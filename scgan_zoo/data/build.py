@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from scgan_zoo.data.manifest import WriteConfig
 from scgan_zoo.data.writer import SampleExtras, write_dataset
@@ -20,6 +20,7 @@ from scgan_zoo.schema import (
 )
 
 if TYPE_CHECKING:
+    from scgan_zoo.sources.synthetic import SyntheticWorldConfig
     from scgan_zoo.sources.synthetic.oracle import OracleConfig
 
 
@@ -127,6 +128,30 @@ class SynthDatasetConfig(SampleLayout):
             return None
         return OracleConfig(futures=self.oracle_futures, candidates=self.oracle_candidates)
 
+    def world_config(self) -> SyntheticWorldConfig:
+        """The `SyntheticWorldConfig` of ``world`` (the defaults where it says nothing); a ValueError names an
+        unknown field."""
+        from dataclasses import fields as dataclass_fields
+
+        from scgan_zoo.sources.synthetic import SyntheticWorldConfig
+
+        unknown = sorted(set(self.world) - {f.name for f in dataclass_fields(SyntheticWorldConfig)})
+        if unknown:
+            raise ValueError(f"SynthDatasetConfig.world: unknown SyntheticWorldConfig field(s) {unknown}")
+        return SyntheticWorldConfig(**self.world)
+
+    def source_info(self) -> dict[str, Any]:
+        """What the manifest's ``source`` records of this dataset: the seeds, splits, world overrides
+        (``world``), the whole resolved world config (``world_config``), the world version
+        (``world_version``, `scgan_zoo.sources.synthetic.WORLD_VERSION`) and the oracle."""
+        from scgan_zoo.sources.synthetic import WORLD_VERSION
+
+        oracle = self.oracle()
+        return {"kind": "synthetic", "scenes": self.scenes, "seed": self.seed, "world": dict(self.world),
+                "world_config": self.world_config().to_dict(), "world_version": WORLD_VERSION,
+                "val_fraction": self.val_fraction, "test_fraction": self.test_fraction,
+                "oracle": None if oracle is None else {**asdict(oracle), "splits": list(ORACLE_SPLITS)}}
+
 
 ORACLE_SPLITS = ("val", "test")
 """The splits whose synthetic samples carry the distribution oracle (training never reads it)."""
@@ -158,20 +183,27 @@ class SyntheticSceneLoader:
         return SyntheticOracle(self.world_seed(index), SyntheticWorldConfig(**self.world), self.oracle).sample_entries
 
 
+def synthetic_splits(config: SynthDatasetConfig) -> dict[str, list[int]]:
+    """The scene indices of each split of the synthetic dataset ``config`` describes."""
+    n_train, n_val, _ = split_counts(config.scenes, config.val_fraction, config.test_fraction)
+    idx = list(range(config.scenes))
+    return {"train": idx[:n_train], "val": idx[n_train : n_train + n_val], "test": idx[n_train + n_val :]}
+
+
+def synthetic_write_config(config: SynthDatasetConfig) -> WriteConfig:
+    """How the synthetic dataset ``config`` describes is laid out into shards."""
+    return WriteConfig(sample=config.sample_config(), scenes_per_shard=config.scenes_per_shard,
+                       time_stride=config.time_stride, train_metric_data=config.train_metric_data)
+
+
 def write_synthetic_dataset(out: Path, config: SynthDatasetConfig, progress=None,
                             partition: tuple[int, int] | None = None, executor: str = "processes") -> dict[str, Any]:
     """Write (or resume writing) the built-in synthetic dataset to ``out``; returns the manifest (with
     ``partition=(i, n)`` only that partition's shards and its record: `scgan_zoo.data.writer.write_dataset`)."""
-    n_train, n_val, n_test = split_counts(config.scenes, config.val_fraction, config.test_fraction)
-    idx = list(range(config.scenes))
-    refs = {"train": idx[:n_train], "val": idx[n_train : n_train + n_val], "test": idx[n_train + n_val :]}
-    wc = WriteConfig(sample=config.sample_config(), scenes_per_shard=config.scenes_per_shard, time_stride=config.time_stride,
-                     train_metric_data=config.train_metric_data)
-    oracle = config.oracle()
-    source = {"kind": "synthetic", "scenes": config.scenes, "seed": config.seed, "world": dict(config.world),
-              "val_fraction": config.val_fraction, "test_fraction": config.test_fraction,
-              "oracle": None if oracle is None else {**asdict(oracle), "splits": list(ORACLE_SPLITS)}}
-    return write_dataset(Path(out), refs, SyntheticSceneLoader(config.seed, dict(config.world), oracle), wc, source,
+    refs = synthetic_splits(config)
+    return write_dataset(Path(out), refs, SyntheticSceneLoader(config.seed, dict(config.world), config.oracle()),
+                         synthetic_write_config(config),
+                         config.source_info(),
                          workers=config.workers, progress=progress, partition=partition, executor=executor)
 
 
@@ -183,8 +215,13 @@ class Av2DatasetConfig(SampleLayout):
     path (the root itself included, so ``--root .../val`` works) that is a key of ``split_map`` (default: train/val/test map to themselves;
     others go to ``default_split``). With ``split="hash"`` scenarios are ordered by the SHA-1 of their
     id and cut into train/val/test by ``val_fraction``/``test_fraction`` (deterministic, by scene).
-    Targets: ``targets="all"`` takes every moving vehicle/bus (the paper used every actor at every
-    step), ``"scored"`` only scored and focal tracks (category >= 2), ``"focal"`` only the focal track.
+    Targets: ``targets="all"`` takes every moving vehicle/bus fully observed over its sample, at every step
+    (the paper used every actor at every step); ``"focal"`` and ``"scored"`` follow the challenge: one sample
+    per focal track (``"focal"``, the single-agent track) or per scored and focal track (category >= 2,
+    ``"scored"``, the multi-agent track) at the benchmark's t_c ``current_step`` in every split, of any type
+    and speed, its future written where the file has it (none in the test split's 50-step scenarios:
+    ``future_valid`` all False). Training can filter those samples when it reads them
+    (`scgan_zoo.data.filters`); the manifest records the rule of each split (``splits.<split>.eligibility``).
 
     Args:
         split: "by_folder" (train/val/test folders) or "hash" (by scenario id).
@@ -192,7 +229,8 @@ class Av2DatasetConfig(SampleLayout):
         default_split: output split of scenarios under no folder of split_map.
         val_fraction: fraction of scenarios in val, for split="hash".
         test_fraction: fraction of scenarios in test, for split="hash".
-        targets: "all" moving vehicles/buses, or only "scored" (and focal) tracks, or only the "focal" one.
+        targets: "all" moving vehicles/buses, or the challenge's "scored" (and focal) tracks, or its "focal" one.
+        current_step: t_c of ``targets`` "focal"/"scored": the last observed step (49: 50 observed states).
         scenes_per_shard: scenarios whose samples go into one shard (the unit of parallelism and resume).
         time_stride: keep every n-th eligible time step of each actor (1 = every step, as the paper).
         workers: processes converting in parallel (0 or 1: in this process).
@@ -205,16 +243,22 @@ class Av2DatasetConfig(SampleLayout):
     val_fraction: float = 0.1
     test_fraction: float = 0.1
     targets: Literal["all", "scored", "focal"] = "all"
+    current_step: int = 49
     scenes_per_shard: int = 16
     time_stride: int = 1
     workers: int = 0
     skip_bad: bool = False
 
+    benchmark_targets: ClassVar[bool] = True  # "focal"/"scored" take the challenge's rule (not INTERACTION's)
+
     def sample_config(self, min_track_category: int | None = None) -> SampleConfig:
         categories = {"all": 0, "scored": 2, "focal": 3}
         if self.targets not in categories:
             raise ValueError(f"Av2DatasetConfig.targets must be one of {sorted(categories)}, got {self.targets!r}")
-        return super().sample_config(categories[self.targets] if min_track_category is None else min_track_category)
+        config = super().sample_config(categories[self.targets] if min_track_category is None else min_track_category)
+        if self.benchmark_targets and self.targets != "all":
+            config.target_rule, config.benchmark_step = "benchmark", int(self.current_step)
+        return config
 
 
 class Av2SceneLoader:
@@ -361,6 +405,9 @@ class InteractionDatasetConfig(Av2DatasetConfig):
             track file that has one).
         skip_bad: drop and count bad lines, skip (and record) scenes without a usable map and the test
             (``obs``) files, instead of stopping.
+
+    ``current_step`` (from `Av2DatasetConfig`) is not used: INTERACTION's targets take the moving rule at every
+    step of the case.
     """
 
     history_steps: int = INTERACTION_LAYOUT.history_steps
@@ -368,6 +415,8 @@ class InteractionDatasetConfig(Av2DatasetConfig):
     future_steps: int = INTERACTION_LAYOUT.future_steps
     future_dt: float = INTERACTION_LAYOUT.future_dt
     maps: str | None = None
+
+    benchmark_targets: ClassVar[bool] = False  # the challenge's tracks, over every step of the case
 
 
 class InteractionSceneLoader:

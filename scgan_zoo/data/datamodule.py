@@ -19,7 +19,8 @@ import torch
 from torch.utils.data import DataLoader
 
 from scgan_zoo.batch import Batch
-from scgan_zoo.data.manifest import read_manifest
+from scgan_zoo.data.filters import SampleFilter
+from scgan_zoo.data.manifest import read_manifest, split_eligibility, split_future_observed
 from scgan_zoo.data.stream import ResumableLoader, ShardStream, count_windows
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.schema import (
@@ -38,17 +39,29 @@ def dataset_sample_properties(
 ) -> tuple[RasterGeometry | None, TimeLayout | None]:
     """The raster geometry and time layout of the samples a `TrajectoryDataModule` with this ``root`` /
     ``synthetic`` reads: those its manifest records (also of a dataset whose writing did not finish; a
-    manifest without a layout is of the paper's), else those the ``synthetic`` config would write;
+    manifest without a layout is of the paper's), else (or where that is a synthetic dataset of another world,
+    which `TrajectoryDataModule.prepare_data` regenerates) those the ``synthetic`` config would write;
     ``(None, None)`` when neither says (e.g. explicit shard URLs)."""
     path = Path(root) / "manifest.json" if root is not None else None
     if path is not None and path.is_file():
         try:
-            sample = (json.loads(path.read_text()).get("write_config") or {}).get("sample") or {}
+            manifest = json.loads(path.read_text())
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: corrupt manifest: {e}") from e
-        raster = RasterGeometry.from_dict(sample["raster"]) if sample.get("raster") else None
-        layout = TimeLayout.from_dict(sample["time_layout"]) if sample.get("time_layout") else PAPER_LAYOUT
-        return raster, layout
+        if not isinstance(manifest, dict):
+            raise ValueError(f"{path}: not a scgan_zoo dataset manifest (not a JSON object)")
+        source = manifest.get("source")
+        stale = False
+        if synthetic is not None and isinstance(source, dict) and source.get("kind") == "synthetic":
+            from scgan_zoo.data.build import SynthDatasetConfig
+            from scgan_zoo.data.prepare import world_difference
+
+            stale = world_difference(source, SynthDatasetConfig(**synthetic)) is not None
+        if not stale:  # (a stale one is replaced by `prepare_data` with the one ``synthetic`` writes)
+            sample = (manifest.get("write_config") or {}).get("sample") or {}
+            raster = RasterGeometry.from_dict(sample["raster"]) if sample.get("raster") else None
+            layout = TimeLayout.from_dict(sample["time_layout"]) if sample.get("time_layout") else PAPER_LAYOUT
+            return raster, layout
     if synthetic is not None:
         from scgan_zoo.data.build import SynthDatasetConfig
 
@@ -73,17 +86,27 @@ class TrajectoryDataModule(L.LightningDataModule):
         seed: base seed of all data randomness. strict: raise on corrupt samples instead of skipping.
         predict_split: which split ``predict`` reads.
         synthetic: if ``root`` has no manifest, first write the built-in synthetic dataset there with
-            these `scgan_zoo.data.build.SynthDatasetConfig` fields (``{"scenes": 40, "seed": 0}``).
+            these `scgan_zoo.data.build.SynthDatasetConfig` fields (``{"scenes": 40, "seed": 0}``); a synthetic
+            dataset there of another world version or world config is regenerated (`prepare_data`).
         train_metric_data: also decode the keys only the metrics read (`schema.METRIC_KEYS`: drivable
             region, distance field, kink data) in training batches; off by default, since training never
             reads them and decoding them is most of the reading time.
         in_memory: keep the training split in memory after its first pass (read and decoded once, in the
             main process: the training loader then uses no worker processes). For small datasets, where
             a CPU run would otherwise re-read and re-decode every sample every epoch.
+        train_require_future: train only on samples whose whole future is observed (`scgan_zoo.data.filters`):
+            a dataset in the Argoverse 2 challenge's layout (``--targets focal|scored``) also holds targets
+            without one. A no-op where the manifest says every training sample has its future.
+        train_object_types: train only on targets of these ``meta.object_type`` values (e.g. ``[vehicle, bus]``
+            for a vehicle-raster model on the challenge's focal tracks, which can be pedestrians or cyclists);
+            None: every type. Validation, test and predict always read every sample.
         batch_by: ``"sample"`` (default: a training batch is ``batch_size`` samples) or ``"window"`` (a training
             batch is ``batch_size`` whole windows of ``meta["window"]``, as sgan batches sequences: every
             pedestrian of a window is in the batch with its future; the epoch is the windows // batch_size, counted
             by reading the training shards once). Evaluation batches are per sample either way.
+
+    ``validate``/``test`` (and validation during ``fit``) refuse a split holding samples without an observed
+    future (the challenge's test split): there is nothing to score them against; ``predict`` reads it.
     """
 
     def __init__(
@@ -103,6 +126,8 @@ class TrajectoryDataModule(L.LightningDataModule):
         synthetic: dict[str, Any] | None = None,
         train_metric_data: bool = False,
         in_memory: bool = False,
+        train_require_future: bool = True,
+        train_object_types: list[str] | None = None,
         batch_by: str = "sample",
     ) -> None:
         super().__init__()
@@ -122,33 +147,31 @@ class TrajectoryDataModule(L.LightningDataModule):
         self.predict_split, self.synthetic = predict_split, synthetic
         self.train_metric_data, self.in_memory = train_metric_data, in_memory
         self.batch_by = batch_by
+        self.train_filter = SampleFilter(train_require_future,
+                                         None if train_object_types is None else tuple(train_object_types))
         self.manifest: dict[str, Any] | None = None
         self._loaders: dict[str, ResumableLoader] = {}
 
     # ------------------------------------------------------------------ data preparation
     def prepare_data(self) -> None:
         """Write (or finish writing) the synthetic dataset at ``root`` if ``synthetic`` is configured and
-        ``root`` holds no complete dataset (rank 0 only; an interrupted generation resumes)."""
+        ``root`` holds no complete dataset, or regenerate it there if it is a synthetic dataset of another
+        world version or world config (rank 0 only; `scgan_zoo.data.prepare.ensure_synthetic_dataset` has the
+        rules: an interrupted generation resumes, a regeneration is swapped in atomically, nothing but a
+        dataset's own files is ever removed)."""
         if self.root is None or self.synthetic is None:
             return
-        manifest = self.root / "manifest.json"
-        if manifest.is_file():
-            try:
-                version = read_manifest(self.root)["schema_version"]
-            except ValueError as e:
-                if "did not finish" not in str(e):
-                    raise
-            else:
-                if version != SCHEMA_VERSION:
-                    print(f"{self.root} holds a dataset of schema version {version} (this version writes "
-                          f"{SCHEMA_VERSION}: {SCHEMA_CHANGES[SCHEMA_VERSION]}); it is used as it is, delete it to "
-                          "write the current one", flush=True)
-                return
-        from scgan_zoo.data.build import SynthDatasetConfig, write_synthetic_dataset
+        from scgan_zoo.data.build import SynthDatasetConfig
+        from scgan_zoo.data.prepare import ensure_synthetic_dataset
 
         # Printed, not logged: a first run spends this time before any progress bar appears.
-        print(f"No complete dataset at {self.root}: writing the synthetic one ({self.synthetic})", flush=True)
-        write_synthetic_dataset(self.root, SynthDatasetConfig(**self.synthetic), progress=lambda m: print(m, flush=True))
+        ensure_synthetic_dataset(self.root, SynthDatasetConfig(**self.synthetic), say=lambda m: print(m, flush=True))
+        manifest = read_manifest(self.root)
+        version = manifest["schema_version"]
+        if version != SCHEMA_VERSION:
+            print(f"{self.root} holds a dataset of schema version {version} (this version writes "
+                  f"{SCHEMA_VERSION}: {SCHEMA_CHANGES[SCHEMA_VERSION]}); it is used as it is, delete it to "
+                  "write the current one", flush=True)
 
     def _split_urls(self, split: str) -> tuple[list[str], list[int] | None]:
         urls = self.explicit.get(split)
@@ -224,7 +247,33 @@ class TrajectoryDataModule(L.LightningDataModule):
             name=split,
             batch_by=self.batch_by if train else "sample",
             window_counts=window_counts,
+            sample_filter=self._train_filter(split) if train else None,
         )
+
+    def _train_filter(self, split: str) -> SampleFilter | None:
+        """The training filter where it can drop something (the manifest knows when every future is observed)."""
+        f = self.train_filter
+        if f.require_future and f.object_types is None and self.manifest is not None \
+                and self.explicit.get(split) is None:
+            futures = split_future_observed(self.manifest, split)
+            if futures.get("some", 0) == 0 and futures.get("none", 0) == 0:
+                return None
+        return f if f.active else None
+
+    def require_observed_futures(self, split: str) -> None:
+        """Raise a clear error when ``split`` holds samples without an observed future (validate/test need one)."""
+        if self.root is None or self.explicit.get(split) is not None:
+            return
+        if self.manifest is None:
+            self.manifest = read_manifest(self.root)
+        none = split_future_observed(self.manifest, split).get("none", 0)
+        if none:
+            rule = split_eligibility(self.manifest, split)
+            raise ValueError(
+                f"TrajectoryDataModule: split {split!r} of {self.root} holds {none} samples without an observed future "
+                f"(targets {rule.get('targets', rule['rule'])}; the Argoverse 2 test split has none): validate/test have "
+                "nothing to score them against. Run `predict` on it (configs/av2_benchmark.yaml writes the challenge's "
+                "submission), or validate/test on a split with futures (val)")
 
     def _loader(self, split: str, train: bool, metrics: bool = True) -> ResumableLoader:
         # One loader object per split, so its position survives across epochs and checkpoints.
@@ -240,13 +289,26 @@ class TrajectoryDataModule(L.LightningDataModule):
         return self._loader("train", train=True)
 
     def val_dataloader(self) -> DataLoader:
+        self.require_observed_futures("val")
         return self._loader("val", train=False)
 
     def test_dataloader(self) -> DataLoader:
+        self.require_observed_futures("test")
         return self._loader("test", train=False)
 
     def predict_dataloader(self) -> DataLoader:
-        return self._loader(self.predict_split, train=False, metrics=False)
+        loader = self._loader(self.predict_split, train=False, metrics=False)
+        info = (self.manifest or {}).get("splits", {}).get(self.predict_split, {})
+        if self.explicit.get(self.predict_split) is None and info.get("samples", 1) == 0:
+            # Lightning would skip the predict loop, and its writers, without a word
+            rule = split_eligibility(self.manifest, self.predict_split)
+            hint = ""
+            if self.manifest.get("source", {}).get("kind") == "av2" and rule["rule"] == "moving":
+                hint = ("; the challenge's test scenarios have no future, so only `data av2 --targets focal` (or scored) "
+                        "gives them samples")
+            raise ValueError(f"TrajectoryDataModule: split {self.predict_split!r} of {self.root} has no samples "
+                             f"({info.get('scenes', '?')} scenes, target rule {rule['rule']!r}): nothing to predict{hint}")
+        return loader
 
     def on_after_batch_transfer(self, batch: Batch, dataloader_idx: int) -> Batch:
         return batch.to_float()

@@ -1,11 +1,24 @@
-"""`SyntheticWorldConfig`, the knobs of the synthetic world, and the names of the manoeuvres."""
+"""`SyntheticWorldConfig`, the knobs of the synthetic world, the names of the manoeuvres and the world version."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+import json
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 LEFT, STRAIGHT, RIGHT, STATIONARY = "left", "straight", "right", "stationary"
 MANEUVERS = (LEFT, STRAIGHT, RIGHT)  # what a lane can allow, ordered from the leftmost lane
+
+WORLD_VERSION = 2
+"""Bumped whenever the same seed and config give another world (layout, traffic, simulation, noise or the
+oracle's draws); recorded in the manifest of ``data synth``, so that a dataset of an older world is told apart
+(`scgan_zoo.data.prepare` regenerates it). `WORLD_CHANGES` says what each version changed."""
+
+WORLD_CHANGES = {
+    1: "the first recorded world version (datasets written before it record none)",
+    2: "stop signs release the vehicles waiting at them (the wait counted only within 2 m of the stop position, "
+       "where most cars, resting their minimum gap of 1.5-3 m short of it, never were)",
+}
 
 
 @dataclass(frozen=True)
@@ -30,6 +43,8 @@ class SyntheticWorldConfig:
     crosswalk_probability: float = 0.8
     crosswalk_width: tuple[float, float] = (3.0, 4.5)
     stop_sign_probability: float = 0.2
+    red_light_probability: float = 0.0  # per arm: a red light holds its approach until ``red_until`` (0: off)
+    red_until: tuple[float, float] = (2.0, 9.0)  # scene time (s) when a red arm's light turns green
     speed_limit: tuple[float, float] = (10.0, 15.0)  # per scene
     desired_speed_factor: tuple[float, float] = (0.8, 1.05)  # per vehicle, times the speed limit
     lateral_accel: tuple[float, float] = (1.5, 3.0)  # per vehicle comfort limit on curves, m/s^2
@@ -69,3 +84,7 @@ class SyntheticWorldConfig:
             raise ValueError(f"SyntheticWorldConfig.maneuver_weights must be 3 weights >= 0, not all 0, got {w!r}")
         if not 0.0 <= self.noise_correlation < 1.0:
             raise ValueError(f"SyntheticWorldConfig.noise_correlation must be in [0, 1), got {self.noise_correlation}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every field as JSON values (tuples as lists), as the manifest records the world config."""
+        return json.loads(json.dumps(asdict(self)))
