@@ -21,7 +21,7 @@ from torch.utils.data import DataLoader
 from scgan_zoo.batch import Batch
 from scgan_zoo.data.filters import SampleFilter
 from scgan_zoo.data.manifest import read_manifest, split_eligibility, split_future_observed
-from scgan_zoo.data.stream import ResumableLoader, ShardStream
+from scgan_zoo.data.stream import ResumableLoader, ShardStream, count_windows
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.schema import (
     KEYS,
@@ -100,6 +100,10 @@ class TrajectoryDataModule(L.LightningDataModule):
         train_object_types: train only on targets of these ``meta.object_type`` values (e.g. ``[vehicle, bus]``
             for a vehicle-raster model on the challenge's focal tracks, which can be pedestrians or cyclists);
             None: every type. Validation, test and predict always read every sample.
+        batch_by: ``"sample"`` (default: a training batch is ``batch_size`` samples) or ``"window"`` (a training
+            batch is ``batch_size`` whole windows of ``meta["window"]``, as sgan batches sequences: every
+            pedestrian of a window is in the batch with its future; the epoch is the windows // batch_size, counted
+            by reading the training shards once). Evaluation batches are per sample either way.
 
     ``validate``/``test`` (and validation during ``fit``) refuse a split holding samples without an observed
     future (the challenge's test split): there is nothing to score them against; ``predict`` reads it.
@@ -124,8 +128,11 @@ class TrajectoryDataModule(L.LightningDataModule):
         in_memory: bool = False,
         train_require_future: bool = True,
         train_object_types: list[str] | None = None,
+        batch_by: str = "sample",
     ) -> None:
         super().__init__()
+        if batch_by not in ("sample", "window"):
+            raise ValueError(f"TrajectoryDataModule: batch_by must be 'sample' or 'window', got {batch_by!r}")
         for name, value, low in (("batch_size", batch_size, 1), ("eval_batch_size", eval_batch_size, 1),
                                  ("num_workers", num_workers, 0), ("shuffle_buffer", shuffle_buffer, 0),
                                  ("epoch_batches", epoch_batches, 1)):
@@ -139,6 +146,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         self.epoch_batches, self.seed, self.strict = epoch_batches, seed, strict
         self.predict_split, self.synthetic = predict_split, synthetic
         self.train_metric_data, self.in_memory = train_metric_data, in_memory
+        self.batch_by = batch_by
         self.train_filter = SampleFilter(train_require_future,
                                          None if train_object_types is None else tuple(train_object_types))
         self.manifest: dict[str, Any] | None = None
@@ -219,6 +227,8 @@ class TrajectoryDataModule(L.LightningDataModule):
         evaluation stream that needs the metric keys (prediction does not)."""
         r, w = self._rank_world()
         urls, counts = self._split_urls(split)
+        by_window = train and self.batch_by == "window"
+        window_counts = [count_windows(u) for u in urls] if by_window and self.epoch_batches is None else None
         return ShardStream(
             urls,
             batch_size=self.batch_size if train else self.eval_batch_size,
@@ -235,6 +245,8 @@ class TrajectoryDataModule(L.LightningDataModule):
             in_memory=train and self.in_memory,
             layout=SampleShapes.from_manifest(self.manifest) if self.manifest is not None else None,
             name=split,
+            batch_by=self.batch_by if train else "sample",
+            window_counts=window_counts,
             sample_filter=self._train_filter(split) if train else None,
         )
 
