@@ -36,9 +36,12 @@ as such; `profile_parts.FLOP_OPS`), ``profile.achieved_gflop_per_s`` divides the
 ``seconds_per_generator_step``. Fewer counted FLOPs for the same losses is a saving, so compare checkouts by
 samples/s, not FLOP/s.
 
-The step is the task's own (`TrajectoryGAN.critic_losses`, `TrajectoryGAN.generator_losses`); as before this
-benchmark's first version, it does not toggle the networks' ``requires_grad`` (the generator step also computes
-the critic's weight gradients, which the optimizer's ``zero_grad`` drops).
+The step is the task's own (`TrajectoryGAN.critic_losses`, `TrajectoryGAN.generator_losses`), with the other
+network's parameters frozen in each step (`frozen`) as ``TrajectoryGAN.training_step``'s ``toggle_optimizer``
+freezes them: the generator step computes no critic weight gradients (the task never computed them; this
+benchmark did until the second pass of issue 23, so its earlier numbers overstate the generator step's cost).
+``--no-toggle`` times the harness as before (the critic's weight gradients computed, then dropped by the next
+``zero_grad``), to compare with those numbers; the generator's gradients and updates are the same either way.
 
 ``--variants`` times the same work in float32 (``fp32``), under bfloat16 autocast (``bf16``, as
 ``--trainer.precision bf16-mixed``), with the generator and critic scores compiled (``compiled``:
@@ -176,6 +179,21 @@ def labelled_critic(task: Any) -> Iterator[None]:
         task.gradient_penalty_fn = penalty
 
 
+@contextlib.contextmanager
+def frozen(*modules: torch.nn.Module, enabled: bool = True) -> Iterator[None]:
+    """Set ``requires_grad=False`` on the parameters of ``modules`` (what Lightning's ``toggle_optimizer`` does
+    to the other optimizer's parameters in `TrajectoryGAN`'s steps); restored on exit, each to its own value."""
+    params = [p for m in modules for p in m.parameters()] if enabled else []
+    before = [p.requires_grad for p in params]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, flag in zip(params, before, strict=True):
+            p.requires_grad_(flag)
+
+
 def profile_step(task: Any, generator_cycle: Callable[[], None], seconds_per_step: float) -> dict:
     """One generator step under the torch profiler (with FLOP estimates): its parts, their shares, the counted
     GFLOP and the FLOP rate at the unprofiled ``seconds_per_step``."""
@@ -204,6 +222,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--cpu-networks", action="store_true",
                    help="the tables' CPU networks (paper_tables.CPU_NETWORKS), 64 x 64 raster, batch 32")
     p.add_argument("--no-profile", action="store_true", help="skip the profiled step")
+    p.add_argument("--no-toggle", action="store_true",
+                   help="do not freeze the other network in each step (the harness before issue 23's second pass)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--batch-size", type=int, default=None, help="default: the config's")
     p.add_argument("--steps", type=int, default=5, help="timed generator steps")
@@ -228,6 +248,7 @@ def main(argv: list[str] | None = None) -> dict:
     task.to(device).train()
     gen_opt, critic_opt = task.configure_optimizers()
     n_critic = task.hparams.n_critic
+    toggle = not args.no_toggle
     source = iter(())
 
     def sync() -> None:
@@ -241,22 +262,24 @@ def main(argv: list[str] | None = None) -> dict:
                 batch = next(source)
             real, weight = task._real_futures(batch)
             generator, _ = task._networks()
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-                with part("generator"), torch.no_grad():
-                    fake = generator(batch, num_samples=1)[:, 0]
-                with part("critic_losses"):
-                    critic_loss = task.critic_losses(batch, real, fake, weight)[0]
-            critic_opt.zero_grad()
-            with part("critic_backward"):
-                critic_loss.backward()
+            with frozen(task.model.generator, enabled=toggle):
+                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                    with part("generator"), torch.no_grad():
+                        fake = generator(batch, num_samples=1)[:, 0]
+                    with part("critic_losses"):
+                        critic_loss = task.critic_losses(batch, real, fake, weight)[0]
+                critic_opt.zero_grad()
+                with part("critic_backward"):
+                    critic_loss.backward()
             with part("optimizer"):
                 critic_opt.step()
-        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-            with part("generator_step"):
-                loss = task.generator_losses(batch)[0]
-        gen_opt.zero_grad()
-        with part("generator_backward"):
-            loss.backward()
+        with frozen(task.model.critic, enabled=toggle):
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                with part("generator_step"):
+                    loss = task.generator_losses(batch)[0]
+            gen_opt.zero_grad()
+            with part("generator_backward"):
+                loss.backward()
         with part("optimizer"):
             gen_opt.step()
 
@@ -305,6 +328,7 @@ def main(argv: list[str] | None = None) -> dict:
         "raster": [height, width],
         "batch_size": batch_size,
         "n_critic": n_critic,
+        "toggled": toggle,
         "variety_samples": task.hparams.variety_samples if task.hparams.variety_loss_weight > 0 else 0,
         "generator_steps_timed": args.steps,
         "data": str(args.data) if args.data else None,

@@ -40,3 +40,41 @@ def test_cpu_networks_overrides_are_the_tables_networks_and_raster() -> None:
     pairs = dict(zip(args[::2], args[1::2], strict=True))
     for k, v in {**CPU_NETWORKS["SCGAN"], **bench_train.CPU_RASTER}.items():
         assert yaml.safe_load(pairs[MODEL_PREFIX + k]) == v
+
+
+def test_frozen_critic_gives_the_same_generator_step_and_no_critic_gradients() -> None:
+    """The harness's generator step with the critic frozen (as the task's ``toggle_optimizer`` freezes it): the
+    generator's gradients and updated weights equal, bit for bit, those of the unfrozen step, the critic gets no
+    weight gradients, and every ``requires_grad`` flag comes back as it was (a frozen one stays frozen)."""
+    import copy
+
+    import torch
+
+    from scgan_zoo.tasks import TrajectoryGAN
+    from tests.conftest import random_batch
+    from tests.tasks.test_gan import TINY_SCGAN
+
+    torch.manual_seed(0)
+    base = TrajectoryGAN("scgan", model_kwargs=TINY_SCGAN, variety_loss_weight=10.0).train()
+    next(base.model.critic.parameters()).requires_grad_(False)  # a flag the caller set must survive
+    flags = [p.requires_grad for p in base.model.critic.parameters()]
+    batch = random_batch(batch_size=4)
+    results = []
+    for freeze in (False, True):
+        task = copy.deepcopy(base)
+        gen_opt = task.configure_optimizers()[0]
+        with torch.random.fork_rng(), bench_train.frozen(task.model.critic, enabled=freeze):
+            torch.manual_seed(1)
+            loss = task.generator_losses(batch).loss
+            gen_opt.zero_grad()
+            loss.backward()
+            grads = [p.grad.clone() for p in task.model.generator.parameters()]
+            gen_opt.step()
+        critic_grads = [p.grad for p in task.model.critic.parameters()]
+        assert [p.requires_grad for p in task.model.critic.parameters()] == flags
+        results.append((loss.detach(), grads, task.model.generator.state_dict(), critic_grads))
+    (loss0, grads0, state0, critic0), (loss1, grads1, state1, critic1) = results
+    assert torch.equal(loss0, loss1)
+    assert all(torch.equal(a, b) for a, b in zip(grads0, grads1, strict=True))
+    assert all(torch.equal(state0[k], state1[k]) for k in state0)
+    assert any(g is not None for g in critic0) and all(g is None for g in critic1)
