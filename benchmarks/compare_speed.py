@@ -84,12 +84,17 @@ def run_checkout(checkout: Path, args: list[str], threads: int, what: str, scrip
     return last_json(proc.stdout, what)
 
 
-def bench_args(name: str, checkout: Path, cpu_config: Path, steps: int, warmup: int) -> list[str]:
+def bench_args(name: str, checkout: Path, cpu_config: Path, steps: int, warmup: int,
+               like_base: bool = True) -> list[str]:
     config = checkout / "configs" / "quickstart.yaml" if name == "quickstart" else cpu_config
     args = ["--config", str(config), "--steps", str(steps), "--warmup", str(warmup), "--modes", "random",
             "--variants", "fp32", "--batch-size", "32"]
-    if "--no-profile" in (checkout / "benchmarks" / "bench_train.py").read_text():
+    source = (checkout / "benchmarks" / "bench_train.py").read_text()
+    if "--no-profile" in source:
         args.append("--no-profile")  # timing only; the profile below is the same harness for both
+    if like_base and "--no-toggle" in source:
+        # Older harnesses also computed the frozen network's weight gradients; time the same work on both sides.
+        args.append("--no-toggle")
     return args
 
 
@@ -195,7 +200,7 @@ def compare(base_dir: Path, head_dir: Path, opts: argparse.Namespace, tmp: Path)
         for name in opts.configs:
             for which in order:
                 d = checkouts[which]
-                out = run_checkout(d, bench_args(name, d, cpu_config, opts.steps, opts.warmup), opts.threads,
+                out = run_checkout(d, bench_args(name, d, cpu_config, opts.steps, opts.warmup, opts.like_base), opts.threads,
                                    f"{which} {name} round {r}")
                 runs[name][which].append({k: out[k] for k in ("seconds_per_generator_step", "training_samples_per_s")})
                 print(f"round {r} {name:12s} {which}: {out['training_samples_per_s']} samples/s", file=sys.stderr)
@@ -208,7 +213,7 @@ def compare(base_dir: Path, head_dir: Path, opts: argparse.Namespace, tmp: Path)
         entry["ratio_samples_per_s"] = round(entry["head"]["median_samples_per_s"] / entry["base"]["median_samples_per_s"], 3)
         if opts.profile:
             entry["profile"] = {
-                which: run_checkout(d, ["--profile-child", *bench_args(name, d, cpu_config, 1, opts.warmup)],
+                which: run_checkout(d, ["--profile-child", *bench_args(name, d, cpu_config, 1, opts.warmup, opts.like_base)],
                                     opts.threads, f"{which} {name} profile", script=[str(HERE)])
                 for which, d in checkouts.items()
             }
@@ -229,6 +234,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--steps", type=int, default=8, help="timed generator steps per run")
     p.add_argument("--warmup", type=int, default=1)
     p.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=CONFIGS)
+    p.add_argument("--task-harness", dest="like_base", action="store_false",
+                   help="time each checkout's harness as it is (a head bench_train freezes the other network as the "
+                        "task does; an older one did not): by default a harness that can (--no-toggle) does the "
+                        "base's work, so the ratio is the step's speed-up alone")
     p.add_argument("--no-profile", dest="profile", action="store_false", help="skip the profiles")
     p.add_argument("--out", type=Path, default=None, help="write the JSON here too (atomically)")
     opts = p.parse_args(argv)
@@ -248,7 +257,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "benchmark": "compare_speed",
         "base": {"rev": opts.base, "commit": base_commit},
         "head": {"commit": git("rev-parse", "HEAD"), "uncommitted_changes": bool(git("status", "--porcelain"))},
-        "threads": opts.threads, "rounds": opts.rounds, "steps": opts.steps, "warmup": opts.warmup,
+        "like_base_harness": opts.like_base, "threads": opts.threads, "rounds": opts.rounds, "steps": opts.steps, "warmup": opts.warmup,
         "environment": environment(),
         "configs": configs,
         "seconds": round(time.perf_counter() - t0, 1),
