@@ -192,7 +192,9 @@ def profile_child(bench_argv: list[str]) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------------------------------------- main
 def compare(base_dir: Path, head_dir: Path, opts: argparse.Namespace, tmp: Path) -> dict[str, Any]:
-    cpu_config = cpu_networks_config(head_dir, tmp / "cpu_networks.yaml")
+    # From the base's scgan.yaml: a later revision reads it too (its new options have defaults), an older one
+    # would refuse the head's file if that spells options the base does not have.
+    cpu_config = cpu_networks_config(base_dir, tmp / "cpu_networks.yaml")
     checkouts = {"base": base_dir, "head": head_dir}
     runs: dict[str, dict[str, list[dict[str, float]]]] = {c: {k: [] for k in checkouts} for c in opts.configs}
     for r in range(opts.rounds):
