@@ -87,17 +87,31 @@ def gradient_penalty(
         epsilon: interpolation factors ``[B]`` in [0, 1]; drawn from U[0, 1] per sample when omitted.
         return_norm: also return the (weighted, detached) mean gradient norm, a training diagnostic.
     """
-    if real.shape != fake.shape:
-        raise ValueError(f"gradient_penalty: real {tuple(real.shape)} and fake {tuple(fake.shape)} differ")
+    _check_pair("gradient_penalty", real, fake)
     B = real.shape[0]
     if epsilon is None:
         epsilon = torch.rand(B, device=real.device, dtype=real.dtype)
-    eps = epsilon.to(real.dtype).view(B, *([1] * (real.dim() - 1)))
-    interpolate = (eps * real.detach() + (1.0 - eps) * fake.detach()).requires_grad_(True)
+    interpolate = _interpolate(real, fake, epsilon)
     with torch.enable_grad():
         scores = critic(interpolate)
         (grad,) = torch.autograd.grad(scores.sum(), interpolate, create_graph=True)
     norm = torch.linalg.vector_norm(grad.reshape(B, -1), ord=2, dim=1)
+    return _penalty(norm, weight, return_norm)
+
+
+def _check_pair(name: str, real: Tensor, fake: Tensor) -> None:
+    if real.shape != fake.shape:
+        raise ValueError(f"{name}: real {tuple(real.shape)} and fake {tuple(fake.shape)} differ")
+
+
+def _interpolate(real: Tensor, fake: Tensor, epsilon: Tensor) -> Tensor:
+    """``eps * real + (1 - eps) * fake`` per row (``epsilon [B]``), detached from both, a leaf requiring grad."""
+    eps = epsilon.to(real.dtype).view(real.shape[0], *([1] * (real.dim() - 1)))
+    return (eps * real.detach() + (1.0 - eps) * fake.detach()).requires_grad_(True)
+
+
+def _penalty(norm: Tensor, weight: Tensor | None, return_norm: bool) -> Tensor | tuple[Tensor, Tensor]:
+    """``E_w[(norm - 1)^2]`` over the gradient norms ``[N]``, and their detached weighted mean if asked."""
     penalty = weighted_mean((norm - 1.0) ** 2, weight)
     if return_norm:
         return penalty, weighted_mean(norm.detach(), weight)
@@ -144,13 +158,11 @@ def packed_gradient_penalty(
     """
     if packing == 1:
         return gradient_penalty(critic, real, fake, weight, epsilon, return_norm)
-    if real.shape != fake.shape:
-        raise ValueError(f"packed_gradient_penalty: real {tuple(real.shape)} and fake {tuple(fake.shape)} differ")
+    _check_pair("packed_gradient_penalty", real, fake)
     B = real.shape[0]
     if epsilon is None:
         epsilon = torch.rand(-(-B // packing), device=real.device, dtype=real.dtype).repeat_interleave(packing)[:B]
-    eps = epsilon.to(real.dtype).view(B, *([1] * (real.dim() - 1)))
-    interpolate = (eps * real.detach() + (1.0 - eps) * fake.detach()).requires_grad_(True)
+    interpolate = _interpolate(real, fake, epsilon)
     with torch.enable_grad():
         # each complete pack's score once (its m rows all carry it), the incomplete pack's not at all
         scores = critic(interpolate) * complete_rows(B, packing, real.device).to(real.dtype) / packing
@@ -158,10 +170,7 @@ def packed_gradient_penalty(
     norm = torch.linalg.vector_norm(_pack_rows(grad, packing), ord=2, dim=1)  # [B // packing]
     weight = torch.ones(B, device=real.device, dtype=real.dtype) if weight is None else weight
     weight = _pack_rows(pack_weight(weight, packing), packing)[:, 0]
-    penalty = weighted_mean((norm - 1.0) ** 2, weight)
-    if return_norm:
-        return penalty, weighted_mean(norm.detach(), weight)
-    return penalty
+    return _penalty(norm, weight, return_norm)
 
 
 def score_gradient_norm(traj_grad: Tensor, score_grad: Tensor, packing: int = 1) -> Tensor:
