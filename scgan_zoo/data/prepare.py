@@ -159,7 +159,10 @@ def ensure_synthetic_dataset(root: Path, config: SynthDatasetConfig,
         return state
     if state == "missing":
         # Printed, not logged: a first run spends this time before any progress bar appears.
-        say(f"No dataset at {root}: writing the synthetic one ({config.source_info()['world']})")
+        info = config.source_info()
+        options = f", world options {info['world']}" if info["world"] else ""
+        say(f"No dataset at {root}: writing the synthetic one ({info['scenes']} scenes, seed {info['seed']}, "
+            f"world version {info['world_version']}{options})")
         build.write_synthetic_dataset(root, config, progress=say)
         return state
     # stale: refuse before any work if the old folder could not be removed
