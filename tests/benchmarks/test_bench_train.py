@@ -18,6 +18,8 @@ def test_profiled_step_has_every_part_of_the_critic_and_generator_steps(tmp_path
     cfg["model"]["init_args"]["model"]["init_args"].update(TINY)
     cfg["model"]["init_args"]["n_critic"] = 2
     cfg["data"]["synthetic"].update(raster_height=32, raster_width=32, raster_resolution=2.0, raster_origin=[6, 16])
+    # not the config's data/quickstart: after the Quickstart that folder holds its 64 x 64 dataset, whose geometry wins
+    cfg["data"]["root"] = str(tmp_path / "data")
     path = tmp_path / "tiny.yaml"
     path.write_text(yaml.safe_dump(cfg))
     out = bench_train.main(["--config", str(path), "--steps", "1", "--warmup", "0", "--batch-size", "4"])
