@@ -52,7 +52,8 @@ from scgan_zoo.models.social_lstm import SocialLSTM
 
 CONFIGS = {"social_lstm": "configs/models/social_lstm_eth_ucy.yaml",
            "social_gan_20vp20": "configs/models/social_gan_20vp20.yaml",
-           "social_gan_20vp20_released": "configs/models/social_gan_20vp20_released.yaml"}
+           "social_gan_20vp20_released": "configs/models/social_gan_20vp20_released.yaml",
+           "social_lstm_joint": "configs/models/social_lstm_eth_ucy_joint.yaml"}
 RELEASED_ITERATIONS, RELEASED_WINDOWS_PER_BATCH = 9012, 64  # sgan's SGAN-20VP-20 budget: iterations of 64 windows
 
 
@@ -171,7 +172,7 @@ def fit_report(a: argparse.Namespace) -> dict:
     from scgan_zoo.data.stream import count_windows
 
     config = a.config or CONFIGS[a.model]
-    family = "social_lstm" if a.model == "social_lstm" else "social_gan"
+    family = "social_lstm" if a.model.startswith("social_lstm") else "social_gan"
     dm = TrajectoryDataModule(root=a.data, batch_size=a.batch_size, num_workers=0, shuffle_buffer=a.shuffle_buffer,
                               seed=0, batch_by=a.batch_by)
     t0 = time.perf_counter()
@@ -269,8 +270,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument("--neighborhood-size", type=float, default=2.0)
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--model", choices=("social_lstm", "social_gan_20vp20", "social_gan_20vp20_released"),
-                   default="social_lstm")
+    p.add_argument("--model", choices=tuple(CONFIGS), default="social_lstm")
     p.add_argument("--mode", choices=("train", "sample", "fit"), default="train",
                    help="train: the loss forward + backward; sample: 20 samples per target without gradient "
                         "(evaluation); fit: the task's training iteration (module docstring)")
@@ -289,8 +289,8 @@ def main() -> None:
     if a.mode == "fit":
         print(json.dumps(fit_report(a), indent=2))
         return
-    if a.model == "social_gan_20vp20_released":
-        p.error("--model social_gan_20vp20_released: only with --mode fit")
+    if a.model in ("social_gan_20vp20_released", "social_lstm_joint"):
+        p.error(f"--model {a.model}: only with --mode fit")
     dm = TrajectoryDataModule(root=a.data, batch_size=a.batch_size, num_workers=0, shuffle_buffer=2000, seed=0)
     loader = {"train": dm.train_dataloader, "val": dm.val_dataloader, "test": dm.test_dataloader}[a.split]()
     batches = [b for _, b in zip(range(a.batches), loader, strict=False)]  # the loader is longer

@@ -71,10 +71,13 @@ SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 MODELS = ("social_gan_20vp20", "social_lstm_eth_ucy", "constant_velocity", "linear_fit")
 # Social-GAN trained as sgan trained the released models (batches of whole windows, global noise and critic, sgan's
 # input frame): run on request (--models), tabled where it has runs.
-OPTIONAL_MODELS = ("social_gan_20vp20_released",)
+# Social-LSTM trained as the original (whole windows, every pedestrian teacher-forced and scored, world axes): the same.
+OPTIONAL_MODELS = ("social_gan_20vp20_released", "social_lstm_eth_ucy_joint")
+SOCIAL_LSTMS = ("social_lstm_eth_ucy", "social_lstm_eth_ucy_joint")
 UNTRAINED = {"constant_velocity", "linear_fit"}
 DISPLAY = {"social_gan_20vp20": "Social-GAN (SGAN-20VP-20 settings)", "social_lstm_eth_ucy": "Social-LSTM",
            "social_gan_20vp20_released": "Social-GAN (trained as sgan: windows, global noise and critic)",
+           "social_lstm_eth_ucy_joint": "Social-LSTM (trained as the original: whole windows, every pedestrian)",
            "constant_velocity": "Constant velocity", "linear_fit": "Linear"}
 # ADE / FDE (m), best of 20, 12 predicted steps: the SGAN-20VP-20 models released with the Social-GAN code,
 # as ../shared/data/eth_ucy/README.md lists them.
@@ -227,7 +230,7 @@ def add_metrics(task: Any) -> None:
 
 def evaluation_of(model: str) -> str:
     """The evaluation a record of ``model`` is written with (`--reevaluate` redoes records of another)."""
-    return EVALUATION_MEAN_ROLLOUT if model == "social_lstm_eth_ucy" else EVALUATION
+    return EVALUATION_MEAN_ROLLOUT if model in SOCIAL_LSTMS else EVALUATION
 
 
 def score(task: Any, dm: Any, splits: tuple[str, ...] = ("val", "test")) -> dict[str, dict[str, Any]]:
@@ -364,14 +367,16 @@ def write_tables(out: Path, runs: dict[tuple[str, str], dict[str, Any]], scenes:
 
     head = ["Model", *(s.upper() for s in scenes), "AVG"]
     lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+    mean_rollouts: dict[str, list[tuple[float, float] | None]] = {}
     for m in models:
         rs = [runs.get((s, m)) for s in scenes]
         vals = [(r["metrics"]["ade"], r["metrics"]["fde"]) for r in rs if r]
         lines.append(f"| {DISPLAY.get(m, m)} | " + " | ".join(cell(r) for r in rs) + f" | {mean_cell(vals)} |")
-        if m == "social_lstm_eth_ucy":
+        if m in SOCIAL_LSTMS:
             one = [(r["metrics"]["ade_mean_rollout"], r["metrics"]["fde_mean_rollout"])
                    if r and "ade_mean_rollout" in r["metrics"] else None for r in rs]
-            lines.append("| Social-LSTM, mean roll-out (one prediction) | "
+            mean_rollouts[m] = one
+            lines.append(f"| {DISPLAY.get(m, m)}, mean roll-out (one prediction) | "
                          + " | ".join(f"{v[0]:.2f} / {v[1]:.2f}" if v else "n/a" for v in one)
                          + f" | {mean_cell([v for v in one if v])} |")
     pub = [PUBLISHED_SGAN_20VP_20[s] for s in scenes]
@@ -384,19 +389,21 @@ def write_tables(out: Path, runs: dict[tuple[str, str], dict[str, Any]], scenes:
         gaps.append(f"{gap_percent(r['metrics']['ade'], a):+.0f}% / {gap_percent(r['metrics']['fde'], f):+.0f}%"
                     if r else "n/a")
     lines.append("| gap of our Social-GAN to published | " + " | ".join(gaps) + " | |")
-    if "social_lstm_eth_ucy" in models:
+    if mean_rollouts:
         pub = [PUBLISHED_SOCIAL_LSTM[s] for s in scenes]
         lines.append("| S-LSTM (published in the Social-GAN paper, one prediction) | "
                      + " | ".join(f"{a:.2f} / {f:.2f}" for a, f in pub) + f" | {mean_cell(pub)} |")
-        gaps = [f"{gap_percent(v[0], a):+.0f}% / {gap_percent(v[1], f):+.0f}%" if v else "n/a"
-                for v, (a, f) in zip(one, pub, strict=True)]
-        lines.append("| gap of our mean roll-out to S-LSTM | " + " | ".join(gaps) + " | |")
+        for m, one in mean_rollouts.items():
+            gaps = [f"{gap_percent(v[0], a):+.0f}% / {gap_percent(v[1], f):+.0f}%" if v else "n/a"
+                    for v, (a, f) in zip(one, pub, strict=True)]
+            lines.append(f"| gap of the mean roll-out of {DISPLAY.get(m, m)} to S-LSTM | " + " | ".join(gaps) + " | |")
     budgets = []
     for m in models:
         steps = sorted({r["training_batches"] for (_, mm), r in runs.items() if mm == m and r.get("training_batches")})
         if steps:
             budgets.append(f"{DISPLAY.get(m, m)} {', '.join(map(str, steps))}")
-    windows_note = " (of 64 windows for the Social-GAN trained as sgan)" if "social_gan_20vp20_released" in models else ""
+    windowed = [DISPLAY[m] for m in ("social_gan_20vp20_released", "social_lstm_eth_ucy_joint") if m in models]
+    windows_note = f" (of 64 windows for {' and '.join(windowed)})" if windowed else ""
     text = ("### ETH/UCY (leave-one-out), ADE / FDE (m), best of 20, Social-GAN's convention\n\n"
             "Per window, the sample with the lowest error summed over its pedestrians, then averaged over "
             "pedestrians (`WindowMinDisplacementError`; Social-GAN's noise is drawn once per window and sample, as "
@@ -426,7 +433,7 @@ def write_tables(out: Path, runs: dict[tuple[str, str], dict[str, Any]], scenes:
                         f"{gap_percent(mt['fde'], pf):.1f}", r.get("training_batches") or "",
                         "" if r.get("selected_step") is None else r["selected_step"],
                         *(f"{mt[k]:.4f}" if k in mt else "" for k in ("ade_mean_rollout", "fde_mean_rollout")),
-                        *(PUBLISHED_SOCIAL_LSTM[s] if m == "social_lstm_eth_ucy" else ("", ""))])
+                        *(PUBLISHED_SOCIAL_LSTM[s] if m in SOCIAL_LSTMS else ("", ""))])
     write_text(out / "table.csv", buf.getvalue())
 
 

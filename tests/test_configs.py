@@ -185,6 +185,10 @@ def test_config_carries_the_paper_training_settings(name: str) -> None:
     if task_cls is SocialLSTMTask:
         assert task["optimizer"] == {"class_path": "torch.optim.RMSprop", "init_args": {"lr": 0.003}}, where
         assert cfg["trainer"]["gradient_clip_val"] == 10.0, where
+        if name == "social_lstm_eth_ucy_joint":  # the original's joint training over whole windows (config header)
+            args = model_section(cfg)["init_args"]
+            assert cfg["data"]["batch_by"] == "window"
+            assert (args["frame"], args["teacher_forcing"]) == ("world", "window")
         return
     assert task_cls is TrajectoryGAN, f"{where}: a task this test does not know; add its settings' checks here"
     if name in ("social_gan_20vp20", "social_gan_20vp20_released"):  # Social-GAN's own training (config header)

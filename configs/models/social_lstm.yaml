@@ -42,6 +42,8 @@ model:
         grid_size: 8
         neighborhood_size: 32.0
         time_layout: null        # the time layout: null = the data's (data section or manifest)
+        frame: actor             # the grid on the target's actor-frame axes (world: the original's world axes)
+        teacher_forcing: target  # the target on its ground truth, neighbours on their means (window: all, needs data.batch_by window)
     optimizer:
       class_path: torch.optim.RMSprop
       init_args:

@@ -116,3 +116,48 @@ def sgan_frame_inputs(pos: Tensor, valid: Tensor, times: Tensor, heading: Tensor
     dt = torch.diff(times.to(vel)).view(*([1] * (vel.dim() - 2)), -1, 1)
     steps = torch.cat((torch.zeros_like(world[..., :1, :]), vel * dt), dim=-2)
     return world, steps, torch.cat((valid[..., :1], defined), dim=-1)
+
+
+def group_members(groups: Tensor) -> Tensor:
+    """``[N, width]`` long: for each row of ``groups [N]`` (int ids), the rows of its group in order, then -1
+    (``width`` = the largest group)."""
+    N = groups.shape[0]
+    _, group = torch.unique(groups, return_inverse=True)
+    order = torch.argsort(group, stable=True)
+    sizes = torch.bincount(group)
+    starts = torch.cumsum(sizes, 0) - sizes
+    slot = torch.arange(int(sizes.max()), device=groups.device)
+    members = torch.where(slot[None, :] < sizes[:, None], order[(starts[:, None] + slot[None, :]).clamp_max(N - 1)], -1)
+    return members[group]
+
+
+def whole_window_index(batch: Batch) -> Tensor | None:
+    """``[B]`` window indices (`Batch.window_index`) when the batch holds whole windows of `scgan_zoo.data.windows`
+    samples, i.e. every sample's agents are exactly its window's other samples in the batch (``data.batch_by:
+    window``); else None (also without ``meta``'s window and actor frames).
+
+    Checked, not assumed: histories fully observed; each sample's observed neighbour rows fully observed, as many
+    as the other samples of its window, each at one of those samples' t_c position in the world (within 1 mm,
+    `Batch.actor_frames`)."""
+    if not batch.meta or any("window" not in m or "origin_world" not in m or "heading_world" not in m
+                             for m in batch.meta):
+        return None
+    nbrs, nbrs_valid = batch.neighbors, batch.neighbors_valid
+    if nbrs is None or nbrs_valid is None or batch.history_valid is None:
+        return None
+    observed = nbrs_valid.any(dim=2)  # [B, N]
+    if not bool(batch.history_valid.all()) or not bool((nbrs_valid == observed[..., None]).all()):
+        return None
+    windows = batch.window_index(by="whole_window_index")
+    sizes = torch.bincount(windows)
+    if not bool((observed.sum(1) == sizes[windows] - 1).all()):
+        return None
+    origin, heading = batch.actor_frames(by="whole_window_index")
+    b, k = observed.nonzero(as_tuple=True)  # the observed neighbour rows
+    at_tc = origin[b] + rotate(nbrs[b, k, -1, :2].to(origin), heading[b])  # [M, 2] world
+    cand = group_members(windows)[b]  # [M, width]: the samples of each row's window
+    # squared differences written out (cdist's matrix-product form loses millimetres at world coordinates of
+    # tens of metres; vector_norm over a last dimension of 2 is slow)
+    d = at_tc[:, None, :] - origin[cand.clamp_min(0)]
+    sq = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]).masked_fill(cand < 0, float("inf"))
+    return windows if bool((sq.amin(dim=1) < 1e-6).all()) else None

@@ -68,10 +68,12 @@ from scgan_zoo.models.registry import PretrainedCfg, register_model, register_pr
 from scgan_zoo.models.social_agents import (
     agent_tracks,
     check_input_frame,
+    group_members,
     history_times,
     masked_velocities,
     rotate,
     sgan_frame_inputs,
+    whole_window_index,
 )
 from scgan_zoo.schema import PAPER_LAYOUT, TimeLayout
 
@@ -80,19 +82,6 @@ def _kaiming_linear(module: nn.Module) -> None:
     if isinstance(module, nn.Linear):
         nn.init.kaiming_normal_(module.weight)
 
-
-
-def group_members(groups: Tensor) -> Tensor:
-    """``[N, width]`` long: for each row of ``groups [N]`` (int ids), the rows of its group in order, then -1
-    (``width`` = the largest group)."""
-    N = groups.shape[0]
-    _, group = torch.unique(groups, return_inverse=True)
-    order = torch.argsort(group, stable=True)
-    sizes = torch.bincount(group)
-    starts = torch.cumsum(sizes, 0) - sizes
-    slot = torch.arange(int(sizes.max()), device=groups.device)
-    members = torch.where(slot[None, :] < sizes[:, None], order[(starts[:, None] + slot[None, :]).clamp_max(N - 1)], -1)
-    return members[group]
 
 
 class PoolHiddenNet(nn.Module):
@@ -223,33 +212,12 @@ class SocialGANGenerator(nn.Module):
         return world, valid, steps, defined, heading.to(pos)
 
     def window_members(self, batch: Batch) -> Tensor | None:
-        """``[B]`` window indices when every sample's agents are exactly its window's samples in the batch, as
-        in a batch of whole windows (``data.batch_by: window``) of `scgan_zoo.data.windows` samples; else None.
-
-        Checked, not assumed: histories fully observed; each sample's observed neighbour rows fully observed,
-        as many as the other samples of its window, each at one of those samples' t_c position in the world
-        (within 1 mm, `Batch.actor_frames`)."""
-        if self.input_frame != "sgan" or self.pool_every_timestep or not batch.meta:
+        """``[B]`` window indices when every sample's agents are exactly its window's samples in the batch
+        (`scgan_zoo.models.social_agents.whole_window_index`) and the inputs are the same in every sample a
+        pedestrian appears in (sgan's frame, pooling once); else None."""
+        if self.input_frame != "sgan" or self.pool_every_timestep:
             return None
-        if any("window" not in m or "origin_world" not in m or "heading_world" not in m for m in batch.meta):
-            return None
-        nbrs, nbrs_valid = batch.neighbors, batch.neighbors_valid
-        observed = nbrs_valid.any(dim=2)  # [B, N]
-        if not bool(batch.history_valid.all()) or not bool((nbrs_valid == observed[..., None]).all()):
-            return None
-        windows = batch.window_index(by="SocialGANGenerator")
-        sizes = torch.bincount(windows)
-        if not bool((observed.sum(1) == sizes[windows] - 1).all()):
-            return None
-        origin, heading = batch.actor_frames(by="SocialGANGenerator")
-        b, k = observed.nonzero(as_tuple=True)  # the observed neighbour rows
-        at_tc = origin[b] + rotate(nbrs[b, k, -1, :2].to(origin), heading[b])  # [M, 2] world
-        cand = group_members(windows)[b]  # [M, width]: the samples of each row's window
-        # squared differences written out (cdist's matrix-product form loses millimetres at world coordinates of
-        # tens of metres; vector_norm over a last dimension of 2 is slow)
-        d = at_tc[:, None, :] - origin[cand.clamp_min(0)]
-        sq = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]).masked_fill(cand < 0, float("inf"))
-        return windows if bool((sq.amin(dim=1) < 1e-6).all()) else None
+        return whole_window_index(batch)
 
     def encode(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Noise-free part: decoder context ``[B, Q, Hd - noise_dim]``, last LSTM input (velocity, or step

@@ -31,7 +31,7 @@ gradient clipping           10        public PyTorch code (quancore/social-lstm 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
@@ -41,7 +41,14 @@ from scgan_zoo.batch import Batch
 from scgan_zoo.checks import check_positive
 from scgan_zoo.models.layers import masked_lstm_step
 from scgan_zoo.models.registry import register_model
-from scgan_zoo.models.social_agents import agent_tracks, history_times, masked_velocities
+from scgan_zoo.models.social_agents import (
+    agent_tracks,
+    group_members,
+    history_times,
+    masked_velocities,
+    rotate,
+    whole_window_index,
+)
 from scgan_zoo.schema import PAPER_LAYOUT, TimeLayout
 
 _LOG_2PI = 1.8378770664093453
@@ -142,6 +149,18 @@ def sample_bivariate_gaussian(mu: Tensor, sigma: Tensor, rho: Tensor) -> Tensor:
     return torch.stack((x, y), dim=-1)
 
 
+FRAMES = ("actor", "world")
+"""`SocialLSTM`'s ``frame``: ``"actor"`` (inputs, grid and outputs on the axes of the target's actor frame) or
+``"world"`` (on world axes, as the original's grid; the origin stays the target at t_c, and the returned futures
+are rotated back into the actor frame)."""
+
+TEACHER_FORCING = ("target", "window")
+"""`SocialLSTM`'s ``teacher_forcing`` in training: ``"target"`` (each sample's target takes its ground truth and is
+scored, its neighbours take their predicted means) or ``"window"`` (the original's training: on a batch of whole
+windows, each window is rolled out once with every pedestrian taking its ground truth, and every pedestrian is
+scored)."""
+
+
 class SocialLSTM(nn.Module):
     """Social-LSTM: ``forward(batch, num_samples=K) -> [B, K, T, 2]`` samples, ``nll(batch)`` loss.
 
@@ -151,6 +170,11 @@ class SocialLSTM(nn.Module):
         grid_size: cells per side of the social pooling grid.
         neighborhood_size: side of the pooling grid (m), centred on each agent.
         time_layout: the data's `TimeLayout` (None: the paper's); the model predicts its future points.
+        frame: `FRAMES`: ``"actor"`` (default) or ``"world"`` (world axes, as the original; needs ``meta``'s actor
+            frames).
+        teacher_forcing: `TEACHER_FORCING`: ``"target"`` (default) or ``"window"`` (every pedestrian of a window
+            teacher-forced and scored in one roll-out; needs ``frame="world"`` and training batches of whole
+            windows, ``data.batch_by: window``). Evaluation's ``nll`` is the target's either way.
     """
 
     def __init__(
@@ -160,6 +184,8 @@ class SocialLSTM(nn.Module):
         grid_size: int = 8,
         neighborhood_size: float = 32.0,
         time_layout: TimeLayout | None = None,
+        frame: Literal["actor", "world"] = "actor",
+        teacher_forcing: Literal["target", "window"] = "target",
     ) -> None:
         super().__init__()
         self.time_layout = time_layout or PAPER_LAYOUT
@@ -171,6 +197,13 @@ class SocialLSTM(nn.Module):
             neighborhood_size=neighborhood_size, future_steps=future_steps, history_dt=history_dt,
             future_dt=future_dt,
         )
+        if frame not in FRAMES:
+            raise ValueError(f"SocialLSTM: frame must be one of {FRAMES}, got {frame!r}")
+        if teacher_forcing not in TEACHER_FORCING:
+            raise ValueError(f"SocialLSTM: teacher_forcing must be one of {TEACHER_FORCING}, got {teacher_forcing!r}")
+        if teacher_forcing == "window" and frame != "world":
+            raise ValueError("SocialLSTM: teacher_forcing='window' rolls a window's pedestrians out together, on one "
+                             "set of axes: it needs frame='world'")
         self.embedding_dim = embedding_dim
         self.hidden_dim = hidden_dim
         self.grid_size = grid_size
@@ -178,6 +211,7 @@ class SocialLSTM(nn.Module):
         self.future_steps = future_steps
         self.history_dt = float(history_dt)
         self.future_dt = float(future_dt)
+        self.frame, self.teacher_forcing = frame, teacher_forcing
         self.input_embedding = nn.Linear(2, embedding_dim)
         self.tensor_embedding = nn.Linear(grid_size * grid_size * hidden_dim, embedding_dim)
         self.cell = nn.LSTMCell(2 * embedding_dim, hidden_dim)
@@ -194,58 +228,104 @@ class SocialLSTM(nn.Module):
         rho = torch.tanh(out[..., 4]) * (1.0 - 1e-4)  # keep 1 - rho^2 away from 0
         return out[..., :2], torch.exp(out[..., 2:4]), rho
 
-    def _encode(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Run the history: ``(h, c)`` ``[B, A, H]``, positions at t_c ``[B, A, 2]``, active ``[B, A]``."""
-        pos, valid = agent_tracks(batch)
+    def _heading(self, batch: Batch) -> Tensor | None:
+        """The targets' world headings ``[B]`` (rad) with ``frame="world"``, else None."""
+        if self.frame == "actor":
+            return None
+        return batch.actor_frames(by="SocialLSTM(frame='world')")[1]
+
+    def _encode(self, pos: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
+        """Run the history ``pos [B, A, S, 2]`` (m, zero where not ``valid [B, A, S]``): ``(h, c)`` ``[B, A, H]``."""
         B, A, S, _ = pos.shape
         vel, defined = masked_velocities(pos, valid, history_times(S, self.history_dt))
         h = pos.new_zeros(B, A, self.hidden_dim)
         c = torch.zeros_like(h)
         for t in range(1, S):
             h, c = self._step(vel[:, :, t - 1], pos[:, :, t], valid[:, :, t], defined[:, :, t - 1], h, c)
-        active = valid[:, :, -1].clone()
-        active[:, 0] = True  # the target's t_c position is the frame origin by construction
-        return h, c, pos[:, :, -1], active
+        return h, c
 
-    def _rollout(self, batch: Batch, num_samples: int, mode: str) -> tuple[Tensor, Tensor]:
-        """Decode ``future_steps`` points for every active agent.
+    def _decode(self, h: Tensor, c: Tensor, q: Tensor, active: Tensor, mode: str, fut: Tensor | None = None,
+                teach: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Decode ``future_steps`` points for every ``active [B, A]`` agent from its state ``(h, c)`` and t_c
+        position ``q [B, A, 2]``.
 
-        ``mode``: ``"sample"`` (draw every agent's displacement), ``"mean"`` (every agent takes its
-        mean) or ``"teacher"`` (``num_samples`` must be 1: the target takes its ground truth where
-        ``future_valid``, otherwise its mean; neighbours their means). Returns the target's
-        positions ``[B, K, T, 2]`` and, for ``"teacher"``, the per-step NLL ``[B, T]`` (else empty).
-        """
-        h, c, q, active = self._encode(batch)
-        B, A = active.shape
-        K = num_samples
-        h, c, q, active = (x.repeat_interleave(K, dim=0) for x in (h, c, q, active))  # [B*K, A, ...]
-        if mode == "teacher":
-            fut, fut_valid = _future(batch, self.future_steps)
+        ``mode``: ``"sample"`` (draw every agent's displacement) or ``"mean"`` (every agent takes its mean); with
+        ``fut [B, A, T, 2]`` and ``teach [B, A, T]`` (teacher forcing), an agent takes its ground truth where
+        ``teach`` is set. Returns agent 0's positions ``[B, T, 2]`` and the per-step NLL of the ground truth
+        ``[B, A, T]`` (empty without ``fut``; only meaningful where ``teach``)."""
         targets, nlls = [], []
         for k in range(self.future_steps):
             mu, sigma, rho = self._gaussian(h)
-            if mode == "sample":
-                disp = sample_bivariate_gaussian(mu, sigma, rho)
-            else:
-                disp = mu
-            if mode == "teacher":
-                gt = fut[:, k] - q[:, 0]
-                nlls.append(bivariate_gaussian_nll(gt, mu[:, 0], sigma[:, 0], rho[:, 0]))
-                disp = torch.cat(
-                    (torch.where(fut_valid[:, k, None], gt, mu[:, 0])[:, None], disp[:, 1:]), dim=1
-                )
+            disp = sample_bivariate_gaussian(mu, sigma, rho) if mode == "sample" else mu
+            if fut is not None and teach is not None:
+                gt = fut[:, :, k] - q
+                nlls.append(bivariate_gaussian_nll(gt, mu, sigma, rho))
+                disp = torch.where(teach[:, :, k, None], gt, disp)
             q = q + disp * active[..., None].to(disp.dtype)
             targets.append(q[:, 0])
             if k + 1 < self.future_steps:
                 h, c = self._step(disp / self.future_dt, q, active, active, h, c)
-        traj = torch.stack(targets, dim=1).view(B, K, self.future_steps, 2)
-        nll = torch.stack(nlls, dim=1) if nlls else traj.new_zeros(0)
-        return traj, nll
+        nll = torch.stack(nlls, dim=2) if nlls else q.new_zeros(0)
+        return torch.stack(targets, dim=1), nll
+
+    def _rollout(self, batch: Batch, num_samples: int, mode: str) -> tuple[Tensor, Tensor]:
+        """Each sample's agents rolled out (`_decode`): the target's positions ``[B, K, T, 2]`` (actor frame) and,
+        for ``mode="teacher"`` (``num_samples`` 1: the target takes its ground truth where ``future_valid``, the
+        neighbours their means), the target's per-step NLL ``[B, T]`` (else empty)."""
+        pos, valid = agent_tracks(batch)
+        heading = self._heading(batch)
+        if heading is not None:
+            pos = rotate(pos, heading.to(pos))
+        h, c = self._encode(pos, valid)
+        active = valid[:, :, -1].clone()
+        active[:, 0] = True  # the target's t_c position is the frame origin by construction
+        B, A = active.shape
+        K = num_samples
+        q = pos[:, :, -1]
+        h, c, q, active = (x.repeat_interleave(K, dim=0) for x in (h, c, q, active))  # [B*K, A, ...]
+        fut = teach = None
+        if mode == "teacher":
+            gt, gt_valid = _future(batch, self.future_steps)
+            if heading is not None:
+                gt = rotate(gt, heading.to(gt))
+            fut = torch.zeros(B, A, self.future_steps, 2, dtype=q.dtype, device=q.device)
+            fut[:, 0] = gt
+            teach = torch.zeros(B, A, self.future_steps, dtype=torch.bool, device=q.device)
+            teach[:, 0] = gt_valid
+        traj, nll = self._decode(h, c, q, active, "sample" if mode == "sample" else "mean", fut, teach)
+        if heading is not None:  # world axes -> each target's actor frame
+            traj = rotate(traj, -heading.to(traj).repeat_interleave(K))
+        return traj.view(B, K, self.future_steps, 2), nll[:, 0] if mode == "teacher" else nll
+
+    def _window_nll(self, batch: Batch, windows: Tensor) -> Tensor:
+        """`nll` with ``teacher_forcing="window"`` on a batch of whole windows (`whole_window_index`): each window's
+        pedestrians (its samples' targets, world axes, the window's first sample at the origin) rolled out once,
+        every one taking its ground truth; the mean NLL over every pedestrian's valid future steps."""
+        fut, fut_valid = _future(batch, self.future_steps)
+        origin, heading = batch.actor_frames(by="SocialLSTM(teacher_forcing='window')")
+        hist = batch.history[..., :2]
+        origin, heading = origin.to(hist), heading.to(hist)
+        W = int(windows.max()) + 1
+        row = torch.empty(W, dtype=torch.long, device=windows.device).scatter_(
+            0, windows, torch.arange(len(batch), device=windows.device))  # a sample of each window
+        members = group_members(windows)[row]  # [W, width]: each window's samples, then -1
+        present = members >= 0
+        idx = members.clamp_min(0)
+        shift = (origin[idx] - origin[idx[:, :1]])[:, :, None]  # [W, width, 1, 2]: to the window's first sample
+        h_valid = batch.history_valid[idx] & present[..., None]
+        f_valid = fut_valid[idx] & present[..., None]
+        pos = torch.where(h_valid[..., None], rotate(hist[idx].flatten(0, 1), heading[idx].flatten()).view(
+            *idx.shape, -1, 2) + shift, torch.zeros_like(shift))
+        gt = rotate(fut[idx].flatten(0, 1).to(hist), heading[idx].flatten()).view(*idx.shape, -1, 2) + shift
+        h, c = self._encode(pos, h_valid)
+        _, nll = self._decode(h, c, pos[:, :, -1], present, "mean", gt, f_valid)
+        weight = f_valid.to(nll.dtype)
+        return (nll * weight).sum() / weight.sum().clamp_min(1.0)
 
     def forward(self, batch: Batch, num_samples: int = 1, mean: bool = False) -> Tensor:
         """``num_samples`` sampled futures ``[B, K, T, 2]`` (actor frame, m); ``mean=True`` (K = 1)
         rolls every agent out with its predicted means instead. Reads ``batch.history``,
-        ``batch.neighbors`` and their flags."""
+        ``batch.neighbors`` and their flags (and ``meta``'s actor frames with ``frame="world"``)."""
         if num_samples < 1:
             raise ValueError(f"SocialLSTM: num_samples must be >= 1, got {num_samples}")
         if mean and num_samples != 1:
@@ -253,9 +333,18 @@ class SocialLSTM(nn.Module):
         return self._rollout(batch, num_samples, "mean" if mean else "sample")[0]
 
     def nll(self, batch: Batch) -> Tensor:
-        """Mean bivariate Gaussian NLL of the target's ground-truth 0.5 s displacements over the
-        valid future steps (teacher forcing; each displacement is from the previous — true or, where
-        invalid, predicted-mean — position)."""
+        """Mean bivariate Gaussian NLL of the ground-truth 0.5 s displacements over the valid future steps
+        (teacher forcing; each displacement is from the previous — true or, where invalid, predicted-mean —
+        position): in training with ``teacher_forcing="window"``, of every pedestrian of each window (`_window_nll`);
+        else (and in evaluation, so that ``val/nll`` means one thing) of the targets, their neighbours rolled out
+        on their means."""
+        if self.teacher_forcing == "window" and self.training:
+            windows = whole_window_index(batch)
+            if windows is not None:
+                return self._window_nll(batch, windows)
+            raise ValueError("SocialLSTM(teacher_forcing='window') trains on batches of whole windows "
+                                 "(`data.batch_by: window` on windowed data such as `data ethucy`); this training "
+                                 "batch is not one (a window split, a neighbour missing, or no meta['window'])")
         _, nll = self._rollout(batch, 1, "teacher")
         valid = _future(batch, self.future_steps)[1].to(nll.dtype)
         return (nll * valid).sum() / valid.sum().clamp_min(1.0)

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import torch
 
-from scgan_zoo.models.social_gan import SocialGANGenerator, group_members
+from scgan_zoo.models.social_agents import group_members
+from scgan_zoo.models.social_gan import SocialGANGenerator
 from scgan_zoo.schema import ETH_UCY_LAYOUT
 from tests.models._social import window_batch
 

@@ -1,4 +1,5 @@
-"""Social-LSTM: pooling geometry, the bivariate Gaussian, likelihood, shapes, masking, sampling."""
+"""Social-LSTM: pooling geometry, the bivariate Gaussian, likelihood, shapes, masking, sampling, world axes and
+window teacher forcing."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import torch
 from torch.distributions import MultivariateNormal
 
 from scgan_zoo.models import create_model
+from scgan_zoo.models.social_agents import rotate
 from scgan_zoo.models.social_lstm import (
     SocialLSTM,
     bivariate_gaussian_nll,
@@ -18,8 +20,9 @@ from scgan_zoo.models.social_lstm import (
     social_grid_cells,
     social_tensor,
 )
+from scgan_zoo.schema import ETH_UCY_LAYOUT
 from tests.conftest import random_batch
-from tests.models._social import batch_with_neighbor, no_neighbor_batch
+from tests.models._social import batch_with_neighbor, no_neighbor_batch, window_batch
 
 
 def tiny_lstm(**kw) -> SocialLSTM:
@@ -202,3 +205,81 @@ def test_bad_batches_name_the_field():
         model(replace(batch, neighbors=None, neighbors_valid=None))
     with pytest.raises(ValueError, match="neighbors"):
         replace(batch, neighbors=batch.neighbors[:, :, :3])
+
+
+# --- frame="world" and teacher_forcing="window" (issue 28: the original's grid axes and joint training) -------
+
+
+def _world_lstm(**kw) -> SocialLSTM:
+    torch.manual_seed(0)
+    return tiny_lstm(time_layout=ETH_UCY_LAYOUT, **kw)
+
+
+def test_world_frame_predictions_do_not_depend_on_the_targets_headings():
+    """On world axes the same world scene gives the same world futures whatever the actor frames' headings; on
+    the actor frame's axes the grid turns with the target, so it does not."""
+    h1, h2 = torch.tensor([0.3, -2.0, 1.1, 2.9, -0.7]), torch.tensor([-1.4, 0.5, 3.0, -2.5, 0.1])
+    (b1, world, _), (b2, _, _) = window_batch((3, 2), seed=4, headings=h1), window_batch((3, 2), seed=4, headings=h2)
+    S = ETH_UCY_LAYOUT.history_steps
+
+    def world_futures(model: SocialLSTM, batch, headings):
+        traj = model(batch, mean=True)[:, 0]  # [B, T, 2] actor frame
+        return rotate(traj, headings) + world[:, S - 1, None]
+
+    for frame, same in (("world", True), ("actor", False)):
+        model = _world_lstm(frame=frame)
+        f1, f2 = world_futures(model, b1, h1), world_futures(model, b2, h2)
+        assert torch.allclose(f1, f2, atol=1e-4) is same, frame
+        n1, n2 = model.nll(b1), model.nll(b2)
+        assert torch.allclose(n1, n2, atol=1e-5) is same, frame
+
+
+def test_window_teacher_forcing_scores_every_pedestrian_teacher_forced_in_one_roll_out():
+    """The window NLL equals, per pedestrian, a roll-out of its own sample built from the world tracks (itself
+    and its window's others, world axes, every one on its ground truth), averaged over the pedestrians' steps."""
+    sizes = (3, 1, 2)
+    batch, world, members = window_batch(sizes, seed=2)
+    model = _world_lstm(frame="world", teacher_forcing="window")
+    with torch.no_grad():  # neighbours that matter (at initialization the pooled term is small)
+        model.tensor_embedding.weight.mul_(30.0)
+    got = model.nll(batch)
+    S = ETH_UCY_LAYOUT.history_steps
+    per_target = []
+    for b, others in enumerate(members):
+        agents = [b, *others]
+        tracks = world[agents] - world[b, S - 1]  # [A, S + T, 2]: world axes, the target at the origin
+        pos, fut = tracks[None, :, :S], tracks[None, :, S:]
+        valid = torch.ones(1, len(agents), S, dtype=torch.bool)
+        h, c = model._encode(pos, valid)
+        teach = torch.ones(1, len(agents), fut.shape[2], dtype=torch.bool)
+        _, nll = model._decode(h, c, pos[:, :, -1], teach[:, :, 0], "mean", fut, teach)
+        per_target.append(nll[0, 0])
+    torch.testing.assert_close(got, torch.stack(per_target).mean(), atol=1e-5, rtol=1e-5)
+    # Every pedestrian is scored: the target-forced NLL (neighbours on their means) is another number.
+    model.eval()
+    assert not torch.allclose(model.nll(batch), got, atol=1e-4)
+
+
+def test_window_teacher_forcing_of_a_lone_pedestrian_is_the_targets_nll():
+    batch, _, _ = window_batch((1, 1), seed=6)
+    joint = _world_lstm(frame="world", teacher_forcing="window")
+    alone = _world_lstm(frame="world")
+    torch.testing.assert_close(joint.nll(batch), alone.nll(batch), atol=1e-6, rtol=1e-6)
+
+
+def test_window_teacher_forcing_refuses_a_training_batch_that_is_not_whole_windows():
+    batch, _, _ = window_batch((3, 2), seed=1)
+    model = _world_lstm(frame="world", teacher_forcing="window")
+    with pytest.raises(ValueError, match="batches of whole windows"):
+        model.nll(batch[0:4])  # window 1 split
+    model.eval()  # evaluation's nll is the target's
+    assert torch.isfinite(model.nll(batch[0:4]))
+
+
+def test_window_teacher_forcing_needs_world_axes_and_options_are_checked():
+    with pytest.raises(ValueError, match="frame='world'"):
+        tiny_lstm(teacher_forcing="window")
+    with pytest.raises(ValueError, match="frame must be one of"):
+        tiny_lstm(frame="image")
+    with pytest.raises(ValueError, match="teacher_forcing must be one of"):
+        tiny_lstm(teacher_forcing="all")
