@@ -14,6 +14,14 @@ WORLD_VERSION = 2
 oracle's draws); recorded in the manifest of ``data synth``, so that a dataset of an older world is told apart
 (`scgan_zoo.data.prepare` regenerates it). `WORLD_CHANGES` says what each version changed."""
 
+MAX_ARM_ANGLE_JITTER = 22.5
+"""Degrees: ``arm_angle_jitter`` stays below it, so arms 90 degrees apart stay over 45 apart, in their order."""
+MAX_ARM_CURVATURE = 1.0 / 30.0
+"""1/m: the sharpest bend ``arm_curvature`` allows (radius 30 m: the inner kerb of the widest road, 3 x 3.8 m,
+and its sidewalk stay well clear of the bend's centre, so the lane boundaries never fold)."""
+MAX_ARM_BEND = 60.0
+"""Degrees: the most a bent arm turns; beyond it the road runs straight on (a bend, not a loop into its neighbour)."""
+
 WORLD_CHANGES = {
     1: "the first recorded world version (datasets written before it record none)",
     2: "stop signs release the vehicles waiting at them (the wait counted only within 2 m of the stop position, "
@@ -59,6 +67,16 @@ class SyntheticWorldConfig:
     pedestrian_heading_noise: float = 0.1
     noise_correlation: float = 0.9  # AR(1) coefficient per 0.1 s step, in [0, 1)
     world_offset: float = 500.0  # intersection centre drawn in [-offset, offset]^2
+    # Road geometry (`scgan_zoo.sources.synthetic.layout`), off by default. Per arm: its direction drawn within
+    # +-``arm_angle_jitter`` degrees of its nominal multiple of 90 (below `MAX_ARM_ANGLE_JITTER`: every arm stays
+    # nearer its own nominal direction than its neighbours', and a straight nearer straight than a turn), the
+    # arm's mouth moved out until the roads clear each other; with ``curved_arm_probability`` its road bends,
+    # ``arm_bend_offset`` metres beyond the intersection box (past its crosswalk), at a constant curvature drawn
+    # from ``arm_curvature`` (1/m, to the left or the right) for at most `MAX_ARM_BEND`, then runs straight on.
+    arm_angle_jitter: float = 0.0
+    curved_arm_probability: float = 0.0
+    arm_curvature: tuple[float, float] = (0.005, 0.02)  # 1/m, |curvature| of a bend (radius 50-200 m)
+    arm_bend_offset: tuple[float, float] = (8.0, 20.0)  # m from the box edge to where a bend starts
 
     def __post_init__(self) -> None:
         if self.num_steps < 1:
@@ -82,6 +100,16 @@ class SyntheticWorldConfig:
         w = self.maneuver_weights
         if len(w) != 3 or min(w) < 0 or max(w) <= 0:
             raise ValueError(f"SyntheticWorldConfig.maneuver_weights must be 3 weights >= 0, not all 0, got {w!r}")
+        if not 0.0 <= self.arm_angle_jitter < MAX_ARM_ANGLE_JITTER:
+            raise ValueError(f"SyntheticWorldConfig.arm_angle_jitter must be in [0, {MAX_ARM_ANGLE_JITTER}) degrees, "
+                             f"got {self.arm_angle_jitter!r}")
+        if self.arm_curvature[1] > MAX_ARM_CURVATURE:
+            raise ValueError(f"SyntheticWorldConfig.arm_curvature must be at most {MAX_ARM_CURVATURE:.4f} 1/m "
+                             f"(radius 30 m), got {self.arm_curvature!r}")
+        crosswalk_end = 0.5 + self.crosswalk_width[1]  # crosswalks lie 0.5 m .. 0.5 m + width beyond the box
+        if self.curved_arm_probability > 0 and self.arm_bend_offset[0] < crosswalk_end:
+            raise ValueError(f"SyntheticWorldConfig.arm_bend_offset must start at >= {crosswalk_end} m (beyond the "
+                             f"widest crosswalk, 0.5 m + crosswalk_width[1]), got {self.arm_bend_offset!r}")
         if not 0.0 <= self.noise_correlation < 1.0:
             raise ValueError(f"SyntheticWorldConfig.noise_correlation must be in [0, 1), got {self.noise_correlation}")
 

@@ -28,16 +28,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from itertools import product
+from itertools import combinations, product
 from typing import Any
 
 import numpy as np
+import shapely
+from shapely.geometry import Polygon
 
 from scgan_zoo.scene import LaneSegment, Map
-from scgan_zoo.sources.synthetic.config import LEFT, MANEUVERS, RIGHT, STRAIGHT, SyntheticWorldConfig
+from scgan_zoo.sources.synthetic.config import LEFT, MANEUVERS, MAX_ARM_BEND, RIGHT, STRAIGHT, SyntheticWorldConfig
 
 # Arm index offset of the exit arm for each manoeuvre (arms are numbered counter-clockwise).
 _EXIT_ARM = {LEFT: 3, STRAIGHT: 2, RIGHT: 1}
+_SIDEWALK = 3.0  # metres beside a road that another road's bend keeps clear of (the pedestrians walk 1.5-3 m out)
 
 
 class Transform:
@@ -54,6 +57,14 @@ class Transform:
 
 @dataclass
 class Arm:
+    """One arm in arm coordinates: ``s`` along its reference line (the centre line between its incoming and
+    outgoing lanes) from the intersection's centre outwards, ``lat`` across it (positive: the incoming side).
+
+    Straight (``kappa`` 0) the reference line is the ray ``s u``. Bent, it runs straight to ``bend``, then along a
+    circular arc of signed curvature ``kappa`` (> 0: turning towards ``n``, counter-clockwise) for ``bend_length``
+    metres, then straight on; points at ``lat`` lie on its normal (concentric arcs), so lanes stay parallel.
+    """
+
     k: int  # 0..3, counter-clockwise
     u: np.ndarray  # outward unit direction
     n: np.ndarray  # u rotated +90 deg; incoming lanes lie on +n (right-hand traffic)
@@ -66,9 +77,61 @@ class Arm:
     allowed: list[frozenset[str]] = field(default_factory=list)  # per incoming lane, left to right
     in_chain: list[list[int]] = field(default_factory=list)  # per incoming lane: ids, driving order
     out_chain: list[list[int]] = field(default_factory=list)  # per outgoing lane: ids, driving order
+    start: float = 0.0  # s of the arm's mouth (the box edge, where its lanes end and connectors start)
+    kappa: float = 0.0  # signed curvature of its bend, 1/m (0: straight)
+    bend: float = math.inf  # s where the bend starts
+    bend_length: float = 0.0  # metres of reference line along the bend
+
+    @property
+    def end(self) -> float:
+        """s of the arm's far end."""
+        return self.start + self.length
 
     def point(self, s: np.ndarray, lat: np.ndarray) -> np.ndarray:
-        return np.asarray(s, dtype=np.float64)[..., None] * self.u + np.asarray(lat, dtype=np.float64)[..., None] * self.n
+        """``[..., 2]`` points at arm coordinates ``s``, ``lat`` (broadcast)."""
+        if self.kappa == 0.0:
+            return np.asarray(s, dtype=np.float64)[..., None] * self.u + np.asarray(lat, dtype=np.float64)[..., None] * self.n
+        s = np.asarray(s, dtype=np.float64)
+        lat = np.asarray(lat, dtype=np.float64)[..., None]
+        phi = self.kappa * np.clip(s - self.bend, 0.0, self.bend_length)
+        after = np.maximum(s - self.bend - self.bend_length, 0.0)[..., None]
+        c, sn = np.cos(phi)[..., None], np.sin(phi)[..., None]
+        tangent, normal = c * self.u + sn * self.n, c * self.n - sn * self.u
+        lead = np.minimum(s, self.bend)[..., None]
+        centre = lead * self.u + (sn / self.kappa) * self.u + ((1.0 - c) / self.kappa) * self.n + after * tangent
+        return centre + lat * normal
+
+    def samples(self, s0: float, s1: float, spacing: float = 5.0, arc_spacing: float = 1.0) -> np.ndarray:
+        """Increasing arm coordinates from ``s0`` to ``s1``: every ``spacing`` metres on straight stretches,
+        every ``arc_spacing`` along the bend (chords within 7 mm of the arc on the sharpest lane), with the bend's
+        ends and the segment breaks as samples, so that a lane segment's samples are the road outline's there
+        (their boundaries and the outline share vertices)."""
+        inner = [self.bend, self.bend + self.bend_length, *(self.start + self.breaks)]
+        cuts = [s0]
+        for b in sorted(inner):  # (a bend may end at the arm's end or a break: no zero-length steps)
+            if cuts[-1] + 1e-6 < b < s1 - 1e-6:
+                cuts.append(b)
+        cuts.append(s1)
+        out = [np.array([s0])]
+        for a, b in zip(cuts, cuts[1:], strict=False):
+            on_arc = self.kappa != 0.0 and self.bend <= a and b <= self.bend + self.bend_length
+            n = max(2, math.ceil((b - a) / (arc_spacing if on_arc else spacing)) + 1)
+            out.append(a + (b - a) * np.arange(1, n) / (n - 1))
+        return np.concatenate(out)
+
+    def outline(self, s0: float, s1: float, lat_lo: float, lat_hi: float) -> np.ndarray:
+        """``[N, 2]`` polygon of the band ``s0 <= s <= s1``, ``lat_lo <= lat <= lat_hi`` (a rectangle when straight)."""
+        if self.kappa == 0.0:
+            return self.point(np.array([s0, s1, s1, s0]), np.array([lat_lo, lat_lo, lat_hi, lat_hi]))
+        ss = self.samples(s0, s1)
+        return np.concatenate([self.point(ss, lat_lo), self.point(ss[::-1], lat_hi)])
+
+    def line(self, s_from: float, s_to: float, lat: float) -> np.ndarray:
+        """``[N, 2]`` polyline at ``lat`` from ``s_from`` to ``s_to`` (either way): the arm's lane centrelines."""
+        if self.kappa == 0.0:
+            return _line(self.point(s_from, lat), self.point(s_to, lat))
+        ss = self.samples(min(s_from, s_to), max(s_from, s_to))
+        return self.point(ss if s_from < s_to else ss[::-1], lat)
 
 
 @dataclass
@@ -131,25 +194,43 @@ def _lane_patterns(offered: tuple[str, ...], n_lanes: int) -> list[tuple[frozens
 
 
 def _new_lane(
-    lanes: dict[int, LaneSegment], lengths: dict[int, float], centerline: np.ndarray, width: float, connector: bool
+    lanes: dict[int, LaneSegment], lengths: dict[int, float], centerline: np.ndarray, width: float, connector: bool,
+    boundaries: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> int:
+    """Add a lane (id: the next integer); its boundaries are ``boundaries`` (left, right) if given, else the
+    centreline offset by half ``width`` along the normals of its central-difference tangents."""
     step = np.diff(centerline, axis=0)
     seg = np.sqrt(step[:, 0] ** 2 + step[:, 1] ** 2)
-    d = np.empty_like(centerline)  # central-difference tangents, one-sided at the ends
-    d[0], d[-1] = step[0], step[-1]
-    d[1:-1] = step[1:] + step[:-1]
-    d /= np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)[:, None]
-    left = np.stack([-d[:, 1], d[:, 0]], axis=1) * (0.5 * width)
+    if boundaries is None:
+        d = np.empty_like(centerline)  # central-difference tangents, one-sided at the ends
+        d[0], d[-1] = step[0], step[-1]
+        d[1:-1] = step[1:] + step[:-1]
+        d /= np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)[:, None]
+        left = np.stack([-d[:, 1], d[:, 0]], axis=1) * (0.5 * width)
+        boundaries = (centerline + left, centerline - left)
     lid = len(lanes) + 1
     lanes[lid] = LaneSegment(
         id=lid,
         centerline=centerline,
-        left_boundary=centerline + left,
-        right_boundary=centerline - left,
+        left_boundary=boundaries[0],
+        right_boundary=boundaries[1],
         is_intersection=connector,
     )
     lengths[lid] = float(seg.sum())
     return lid
+
+
+def _arm_lane(lanes: dict[int, LaneSegment], lengths: dict[int, float], arm: Arm, s_from: float, s_to: float,
+              lat: float, width: float) -> int:
+    """Add the lane segment of ``arm`` at ``lat`` driven from ``s_from`` to ``s_to``. Along a bend its boundaries
+    are the arm's own lines at ``lat`` +- half ``width`` (the same samples: exact, and shared with the neighbour
+    lanes and the road's outline); straight, the centreline's offsets (the same lines)."""
+    centerline = arm.line(s_from, s_to, lat)
+    boundaries = None
+    if arm.kappa != 0.0:
+        left = 0.5 * width if s_to > s_from else -0.5 * width  # driving outwards, +lat is on the left
+        boundaries = (arm.line(s_from, s_to, lat + left), arm.line(s_from, s_to, lat - left))
+    return _new_lane(lanes, lengths, centerline, width, False, boundaries)
 
 
 def _line(p0: np.ndarray, p1: np.ndarray, spacing: float = 5.0) -> np.ndarray:
@@ -158,11 +239,13 @@ def _line(p0: np.ndarray, p1: np.ndarray, spacing: float = 5.0) -> np.ndarray:
     return p0 + t * (p1 - p0)
 
 
-def _bezier(p0: np.ndarray, d0: np.ndarray, p1: np.ndarray, d1: np.ndarray) -> np.ndarray:
-    """Cubic Bezier from p0 (heading d0) to p1 (heading d1), control arms ~ a circular arc."""
+def _bezier(p0: np.ndarray, d0: np.ndarray, p1: np.ndarray, d1: np.ndarray, straight: bool = False) -> np.ndarray:
+    """Cubic Bezier from p0 (heading d0) to p1 (heading d1), control arms ~ a circular arc for a turn, a third of
+    the chord each for a ``straight`` (whose headings, between angled arms, may differ by up to 45 degrees: their
+    tangents meet far away or behind, which would throw the arc's arms out)."""
     det = d0[0] * -d1[1] + d1[0] * d0[1]  # solve p0 + a d0 = p1 - b d1
     chord = float(np.linalg.norm(p1 - p0))
-    if abs(det) < 1e-6:
+    if straight or abs(det) < 1e-6:
         a = b = chord / 3.0
     else:
         r = p1 - p0
@@ -176,7 +259,11 @@ def _bezier(p0: np.ndarray, d0: np.ndarray, p1: np.ndarray, d1: np.ndarray) -> n
 
 
 def build_layout(rng: np.random.Generator, cfg: SyntheticWorldConfig) -> Layout:
-    """A random 4-way or T intersection: arms, straight lane segments, turn lanes and connectors, areas."""
+    """A random 4-way or T intersection: arms, their lane segments, turn lanes and connectors, areas.
+
+    The draws come in a fixed order: the arms' lanes, lengths, stop signs and crosswalks, the turn lanes, then,
+    each only when its option is on, red lights and the arms' angles and bends; so an option left off draws
+    nothing, and one turned on keeps the lanes, turns and signs drawn before it."""
     is_t = bool(rng.random() < cfg.t_intersection_probability)
     missing = int(rng.integers(4)) if is_t else -1
     width = float(rng.uniform(*cfg.lane_width))
@@ -184,16 +271,25 @@ def build_layout(rng: np.random.Generator, cfg: SyntheticWorldConfig) -> Layout:
     speed_limit = float(rng.uniform(*cfg.speed_limit))
     arms = _draw_arms(rng, cfg, missing)
     half = max(max(a.n_in, a.n_out) for a in arms.values()) * width + margin
-    lanes: dict[int, LaneSegment] = {}
-    lengths: dict[int, float] = {}
-    _add_straight_lanes(arms, half, width, lanes, lengths)
-    turns = _add_connectors(rng, arms, half, width, lanes, lengths)
-    drivable, crosswalks = _areas(arms, half, width)
+    for arm in arms.values():
+        offered = tuple(m for m in MANEUVERS if (arm.k + _EXIT_ARM[m]) % 4 in arms)
+        patterns = _lane_patterns(offered, arm.n_in)
+        arm.allowed = list(patterns[int(rng.integers(len(patterns)))])
+        arm.start = half
     red_until = {}
-    if cfg.red_light_probability > 0:  # drawn last and only when on: the rest of the layout is the same either way
+    if cfg.red_light_probability > 0:  # drawn only when on: the rest of the layout is the same either way
         for k in sorted(arms):
             if rng.random() < cfg.red_light_probability:
                 red_until[k] = float(rng.uniform(*cfg.red_until))
+    if cfg.arm_angle_jitter > 0:
+        _jitter_arms(rng, cfg.arm_angle_jitter, arms, width, margin)
+    if cfg.curved_arm_probability > 0:
+        _bend_arms(rng, cfg, arms, width)
+    lanes: dict[int, LaneSegment] = {}
+    lengths: dict[int, float] = {}
+    _add_straight_lanes(arms, width, lanes, lengths)
+    turns = _add_connectors(arms, width, lanes, lengths)
+    drivable, crosswalks = _areas(arms, half, width, lanes, square=cfg.arm_angle_jitter == 0)
     return Layout(
         kind="T" if is_t else "4-way", width=width, half=half, speed_limit=speed_limit, arms=arms, lanes=lanes,
         lane_lengths=lengths, **turns, drivable=drivable, crosswalks=crosswalks, red_until=red_until,
@@ -226,17 +322,72 @@ def _draw_arms(rng: np.random.Generator, cfg: SyntheticWorldConfig, missing: int
     return arms
 
 
+def _jitter_arms(rng: np.random.Generator, jitter: float, arms: dict[int, Arm], width: float, margin: float) -> None:
+    """Turn each arm by a uniform draw within +-``jitter`` degrees, then move the mouths of every two roads closer
+    than ``margin`` out (0.25 m at a time) until all roads are ``margin`` apart, as the square box keeps them."""
+    j = math.radians(jitter)
+    for k in sorted(arms):
+        ang = k * math.pi / 2 + float(rng.uniform(-j, j))
+        arms[k].u = np.array([math.cos(ang), math.sin(ang)])
+        arms[k].n = np.array([-arms[k].u[1], arms[k].u[0]])
+    pairs = list(combinations(sorted(arms), 2))
+    for _ in range(1000):  # arms stay > 45 degrees apart: a few metres of steps clear any pair
+        roads = {k: _road(arm, width) for k, arm in arms.items()}
+        close = [(a, b) for a, b in pairs if roads[a].distance(roads[b]) < margin]
+        if not close:
+            return
+        for k in {k for pair in close for k in pair}:
+            arms[k].start += 0.25
+    raise RuntimeError("synthetic layout: the jittered arms' roads do not clear each other")  # not reached
+
+
+def _bend_arms(rng: np.random.Generator, cfg: SyntheticWorldConfig, arms: dict[int, Arm], width: float) -> None:
+    """Bend each arm with probability ``curved_arm_probability``: from ``arm_bend_offset`` beyond its mouth, at a
+    curvature drawn from ``arm_curvature`` to either side, for at most `MAX_ARM_BEND`. A bend whose road (with a
+    sidewalk each side) comes within a sidewalk of another road's is halved, up to 4 times, then straightened."""
+    for k in sorted(arms):  # every draw made for every arm, so one arm's outcome never shifts the next one's
+        curved = bool(rng.random() < cfg.curved_arm_probability)
+        kappa = float(rng.uniform(*cfg.arm_curvature)) * (1.0 if rng.random() < 0.5 else -1.0)
+        offset = float(rng.uniform(*cfg.arm_bend_offset))
+        if curved and kappa != 0.0 and offset < arms[k].length:
+            arms[k].bend = arms[k].start + offset
+            _set_curvature(arms[k], kappa)
+    for k in sorted(arms):
+        arm, halvings = arms[k], 0
+        while arm.kappa != 0.0 and _bend_too_close(arm, arms, width):
+            halvings += 1
+            _set_curvature(arm, arm.kappa / 2 if halvings <= 4 else 0.0)
+
+
+def _set_curvature(arm: Arm, kappa: float) -> None:
+    arm.kappa = kappa
+    arm.bend_length = 0.0 if kappa == 0.0 else min(arm.end - arm.bend, math.radians(MAX_ARM_BEND) / abs(kappa))
+    if kappa == 0.0:
+        arm.bend = math.inf
+
+
+def _road(arm: Arm, width: float, s0: float | None = None, widen: float = 0.0) -> Polygon:
+    """The arm's road from ``s0`` (default: its mouth) to its end, ``widen`` metres wider each side."""
+    return Polygon(arm.outline(arm.start if s0 is None else s0, arm.end, -arm.n_out * width - widen,
+                               arm.n_in * width + widen))
+
+
+def _bend_too_close(arm: Arm, arms: dict[int, Arm], width: float) -> bool:
+    """Whether ``arm``'s road from its bend on and another arm's road come within two sidewalks of each other."""
+    bent = _road(arm, width, arm.bend, _SIDEWALK)
+    return any(bent.intersects(_road(other, width, widen=_SIDEWALK)) for other in arms.values() if other is not arm)
+
+
 def _add_straight_lanes(
-    arms: dict[int, Arm], half: float, width: float, lanes: dict[int, LaneSegment], lengths: dict[int, float]
+    arms: dict[int, Arm], width: float, lanes: dict[int, LaneSegment], lengths: dict[int, float]
 ) -> None:
-    """The arms' straight lane segments with their neighbours and successor chains (into ``lanes``)."""
+    """The arms' lane segments (straight, or following a bend) with their neighbours and successor chains (into
+    ``lanes``)."""
     for arm in arms.values():
-        s = half + arm.breaks
-        in_ids = [[_new_lane(lanes, lengths, _line(arm.point(s[c + 1], (i + 0.5) * width),
-                                                   arm.point(s[c], (i + 0.5) * width)), width, False)
+        s = arm.start + arm.breaks
+        in_ids = [[_arm_lane(lanes, lengths, arm, s[c + 1], s[c], (i + 0.5) * width, width)
                    for c in range(len(s) - 1)] for i in range(arm.n_in)]
-        out_ids = [[_new_lane(lanes, lengths, _line(arm.point(s[c], -(j + 0.5) * width),
-                                                    arm.point(s[c + 1], -(j + 0.5) * width)), width, False)
+        out_ids = [[_arm_lane(lanes, lengths, arm, s[c], s[c + 1], -(j + 0.5) * width, width)
                     for c in range(len(s) - 1)] for j in range(arm.n_out)]
         for rows in (in_ids, out_ids):  # rows[lane index][segment index along s]
             for i, row in enumerate(rows):
@@ -254,10 +405,9 @@ def _add_straight_lanes(
 
 
 def _add_connectors(
-    rng: np.random.Generator, arms: dict[int, Arm], half: float, width: float, lanes: dict[int, LaneSegment],
-    lengths: dict[int, float],
+    arms: dict[int, Arm], width: float, lanes: dict[int, LaneSegment], lengths: dict[int, float],
 ) -> dict[str, Any]:
-    """Turn-lane assignment per approach and the connector lanes across the box (into ``lanes``); returns
+    """The connector lanes across the box for each approach lane's allowed manoeuvres (into ``lanes``); returns
     the `Layout` fields that describe them."""
     connectors: dict[tuple[int, int, str], int] = {}
     connector_exit: dict[int, tuple[int, int]] = {}
@@ -266,8 +416,6 @@ def _add_connectors(
     stop_sign_lanes: set[int] = set()
     for arm in arms.values():
         offered = tuple(m for m in MANEUVERS if (arm.k + _EXIT_ARM[m]) % 4 in arms)
-        patterns = _lane_patterns(offered, arm.n_in)
-        arm.allowed = list(patterns[int(rng.integers(len(patterns)))])
         for m in offered:
             users = [i for i in range(arm.n_in) if m in arm.allowed[i]]
             exit_arm = arms[(arm.k + _EXIT_ARM[m]) % 4]
@@ -278,9 +426,9 @@ def _add_connectors(
                     j = min(rank, exit_arm.n_out - 1)
                 else:
                     j = exit_arm.n_out - 1 - min(len(users) - 1 - rank, exit_arm.n_out - 1)
-                p0 = arm.point(half, (i + 0.5) * width)
-                p1 = exit_arm.point(half, -(j + 0.5) * width)
-                cid = _new_lane(lanes, lengths, _bezier(p0, -arm.u, p1, exit_arm.u), width, True)
+                p0 = arm.point(arm.start, (i + 0.5) * width)
+                p1 = exit_arm.point(exit_arm.start, -(j + 0.5) * width)
+                cid = _new_lane(lanes, lengths, _bezier(p0, -arm.u, p1, exit_arm.u, m == STRAIGHT), width, True)
                 first, last = exit_arm.out_chain[j][0], arm.in_chain[i][-1]
                 lanes[last].successors.append(cid)
                 lanes[cid].predecessors.append(last)
@@ -299,16 +447,38 @@ def _add_connectors(
             "connector_turns": connector_turns, "stop_sign_lanes": stop_sign_lanes}
 
 
-def _areas(arms: dict[int, Arm], half: float, width: float) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """The drivable areas (the box and each arm's road) and the crosswalks, as polygons."""
-    box = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
+def _areas(arms: dict[int, Arm], half: float, width: float, lanes: dict[int, LaneSegment],
+           square: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The drivable areas (the box and each arm's road) and the crosswalks, as polygons. The box is the square of
+    half-size ``half`` (``square``: arms at multiples of 90 degrees), else the polygon through the arms' mouths
+    (with any connector that bulges out of it)."""
+    if square:
+        box = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
+    else:
+        box = _mouth_polygon(arms, width, lanes)
     drivable = [box]
     crosswalks = []
     for arm in arms.values():
-        s0, s1 = half - 0.5, half + arm.length
         lat_lo, lat_hi = -arm.n_out * width, arm.n_in * width
-        drivable.append(arm.point(np.array([s0, s1, s1, s0]), np.array([lat_lo, lat_lo, lat_hi, lat_hi])))
-        if arm.crosswalk is not None:
-            c0, c1 = half + arm.crosswalk[0], half + arm.crosswalk[1]
+        drivable.append(arm.outline(arm.start - 0.5, arm.end, lat_lo, lat_hi))
+        if arm.crosswalk is not None:  # (before any bend: ``arm_bend_offset`` starts beyond the widest crosswalk)
+            c0, c1 = arm.start + arm.crosswalk[0], arm.start + arm.crosswalk[1]
             crosswalks.append(arm.point(np.array([c0, c1, c1, c0]), np.array([lat_lo, lat_lo, lat_hi, lat_hi])))
     return drivable, crosswalks
+
+
+def _mouth_polygon(arms: dict[int, Arm], width: float, lanes: dict[int, LaneSegment]) -> np.ndarray:
+    """``[N, 2]`` the box of angled arms: each arm's mouth (its kerb-to-kerb segment), joined to the next arm's
+    counter-clockwise by a straight kerb, filled out by any connector lane that leaves it."""
+    ring = np.array([arms[k].point(arms[k].start, lat) for k in sorted(arms)
+                     for lat in (-arms[k].n_out * width, arms[k].n_in * width)])
+    box = Polygon(ring)
+    # (a sharp turn between arms 45 degrees apart may fold its inner boundary: repaired)
+    connectors = [shapely.make_valid(Polygon(lane.polygon())) for lane in lanes.values() if lane.is_intersection]
+    outside = [c for c in connectors if not box.buffer(1e-6).covers(c)]
+    if not outside:
+        return ring
+    merged = shapely.union_all([box, *outside])
+    if merged.geom_type != "Polygon":  # a connector only touching the ring: keep everything
+        merged = merged.convex_hull
+    return np.asarray(merged.exterior.coords)[:-1]

@@ -28,7 +28,7 @@ def spawn_pedestrians(
         speed = float(rng.uniform(1.0, 1.6))
         if with_cw and rng.random() < 0.6:
             arm = with_cw[int(rng.integers(len(with_cw)))]
-            s_c = layout.half + float(rng.uniform(arm.crosswalk[0] + 0.5, arm.crosswalk[1] - 0.5))
+            s_c = arm.start + float(rng.uniform(arm.crosswalk[0] + 0.5, arm.crosswalk[1] - 0.5))
             lat = np.array([-arm.n_out * w - 2.0, arm.n_in * w + 2.0])
             if rng.random() < 0.5:
                 lat = lat[::-1]
@@ -39,15 +39,18 @@ def spawn_pedestrians(
             side = arm.n_in * w + float(rng.uniform(1.5, 3.0))
             if rng.random() < 0.5:
                 side = -arm.n_out * w - float(rng.uniform(1.5, 3.0))
-            s0, s1 = layout.half + 1.0, layout.half + arm.length
+            s0, s1 = arm.start + 1.0, arm.end
             s_a = float(rng.uniform(s0, s1))
             s_b = s1 if rng.random() < 0.5 else s0
             if rng.random() < 0.2:
                 speed = 0.0
+            t_start = float(rng.uniform(-2.0, 2.0))
+            if arm.kappa != 0.0 and abs(s_b - s_a) > 1e-6:  # along a bent sidewalk: follow it
+                states[p] = _walk(arm.line(s_a, s_b, side), t - t_start, speed)
+                continue
             a, b = arm.point(s_a, side), arm.point(s_b, side)
             if np.linalg.norm(b - a) < 1e-6:
                 b = a + arm.u * 1e-3
-            t_start = float(rng.uniform(-2.0, 2.0))
         d = b - a
         length = float(np.linalg.norm(d))
         along = np.clip((t - t_start) * speed, 0.0, length)
@@ -58,3 +61,19 @@ def spawn_pedestrians(
         if T > 1:
             states[p, :, 3] = np.gradient(states[p, :, V], DT)
     return states, np.ones((n, T), dtype=bool), np.full((n, 2), 0.6)
+
+
+def _walk(path: np.ndarray, elapsed: np.ndarray, speed: float) -> np.ndarray:
+    """``[T, 6]`` states walking polyline ``path`` [K, 2] at ``speed`` from ``elapsed`` = 0 s on (at its start
+    before, at its end after), heading along the path's segment underfoot."""
+    step = np.diff(path, axis=0)
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(step[:, 0], step[:, 1]))])
+    along = np.clip(elapsed * speed, 0.0, cum[-1])
+    states = np.zeros((elapsed.shape[0], 6))
+    states[:, 0], states[:, 1] = np.interp(along, cum, path[:, 0]), np.interp(along, cum, path[:, 1])
+    seg = np.minimum(np.searchsorted(cum, along, side="right") - 1, len(step) - 1)
+    states[:, HEADING] = np.arctan2(step[seg, 1], step[seg, 0])
+    states[:, V] = np.where((elapsed >= 0) & (along < cum[-1]) & (speed > 0), speed, 0.0)
+    if elapsed.shape[0] > 1:
+        states[:, 3] = np.gradient(states[:, V], DT)
+    return states
