@@ -469,16 +469,17 @@ def _areas(arms: dict[int, Arm], half: float, width: float, lanes: dict[int, Lan
 
 def _mouth_polygon(arms: dict[int, Arm], width: float, lanes: dict[int, LaneSegment]) -> np.ndarray:
     """``[N, 2]`` the box of angled arms: each arm's mouth (its kerb-to-kerb segment), joined to the next arm's
-    counter-clockwise by a straight kerb, filled out by any connector lane that leaves it."""
+    counter-clockwise by a straight kerb, filled out by the connector lanes that leave it (turns into an acute
+    corner bulge past that kerb)."""
     ring = np.array([arms[k].point(arms[k].start, lat) for k in sorted(arms)
                      for lat in (-arms[k].n_out * width, arms[k].n_in * width)])
     box = Polygon(ring)
-    # (a sharp turn between arms 45 degrees apart may fold its inner boundary: repaired)
+    # (a sharp turn may fold its inner boundary; repaired, a fold's loop can come apart from the lane: left out below)
     connectors = [shapely.make_valid(Polygon(lane.polygon())) for lane in lanes.values() if lane.is_intersection]
-    outside = [c for c in connectors if not box.buffer(1e-6).covers(c)]
+    outside = [c for c in connectors if not box.covers(c)]
     if not outside:
         return ring
     merged = shapely.union_all([box, *outside])
-    if merged.geom_type != "Polygon":  # a connector only touching the ring: keep everything
-        merged = merged.convex_hull
-    return np.asarray(merged.exterior.coords)[:-1]
+    if merged.geom_type != "Polygon":
+        merged = max((g for g in shapely.get_parts(merged) if g.geom_type == "Polygon"), key=lambda g: g.area)
+    return np.asarray(merged.exterior.coords)[:-1]  # (holes, between a bulging turn and the kerb, filled)
