@@ -63,7 +63,8 @@ def test_options_off_draw_nothing():
         layout = build_layout(np.random.default_rng(seed), SyntheticWorldConfig())
         for arm in layout.arms.values():
             assert arm.kappa == 0.0 and arm.start == layout.half
-            np.testing.assert_allclose(arm.u, [math.cos(arm.k * math.pi / 2), math.sin(arm.k * math.pi / 2)], atol=1e-15)
+            nominal = arm.k * math.pi / 2
+            np.testing.assert_allclose(arm.u, [math.cos(nominal), math.sin(nominal)], atol=1e-15)
         assert len(layout.drivable[0]) == 4  # the square box
 
 
@@ -109,8 +110,7 @@ def test_bent_arms_have_the_configured_curvature(layouts):
                 continue
             bent += 1
             # halved (up to 4 times) only where the bend would run into another road
-            halvings = math.log2(hi / abs(arm.kappa))
-            assert abs(arm.kappa) <= hi and halvings <= 4 + math.log2(hi / lo)
+            assert any(lo - 1e-12 <= abs(arm.kappa) * 2**h <= hi + 1e-12 for h in range(5))
             in_range += lo <= abs(arm.kappa)
             lo_off, hi_off = GEOMETRY.arm_bend_offset
             assert lo_off <= arm.bend - arm.start <= hi_off
@@ -226,8 +226,8 @@ def test_turn_classes_match_the_geometry_of_angled_arms(worlds):
             d1 = exit_lane.centerline[1] - exit_lane.centerline[0]
             dh = math.degrees(wrap_angle(_heading(d1) - _heading(d0)))
             # arms within 15 degrees of 90-degree multiples: straights within 30 degrees, turns 60-120
-            assert (turn == "left" and 60 - 1e-6 <= dh <= 120 + 1e-6) or (turn == "right" and -120 - 1e-6 <= dh <= -60 + 1e-6) \
-                or (turn == "straight" and abs(dh) <= 30 + 1e-6), (cid, turn, dh)
+            expected = {"left": (60, 120), "straight": (-30, 30), "right": (-120, -60)}[turn]
+            assert expected[0] - 1e-6 <= dh <= expected[1] + 1e-6, (cid, turn, dh)
             kinds.add(turn)
     assert kinds == {"left", "straight", "right"}
 
@@ -327,7 +327,8 @@ def test_the_papers_compliance_case_still_occurs(worlds):
 def test_samples_drivable_regions_hold_their_ground_truth(worlds):
     # What ORD / ORFP measure against: the sample's drivable region (the lane-graph walk of `render.drivable`)
     # holds the logged future of a vehicle on an angled or bent road, up to the tracker noise.
-    config = SampleConfig(raster=RasterGeometry(40, 40, 1.0, (10, 20)), drivable_field=RasterGeometry(30, 20, 3.0, (10, 10)))
+    config = SampleConfig(raster=RasterGeometry(40, 40, 1.0, (10, 20)),
+                          drivable_field=RasterGeometry(30, 20, 3.0, (10, 10)))
     offs, statuses = [], []
     for w in worlds[:3]:
         builder = SampleBuilder(w.scene, config)

@@ -30,7 +30,8 @@ from scgan_zoo.sources.synthetic.oracle import _connector, _Draws
 
 STRIDE = 25  # every 25th eligible step of each vehicle: ~80 samples over the two worlds
 WORLDS = {"default": (1, SyntheticWorldConfig()), "stop signs": (3, SyntheticWorldConfig(stop_sign_probability=1.0)),
-          "red lights": (2, SyntheticWorldConfig(red_light_probability=1.0, red_until=(3.0, 6.0)))}
+          "red lights": (2, SyntheticWorldConfig(red_light_probability=1.0, red_until=(3.0, 6.0))),
+          "angled, bent roads": (4, SyntheticWorldConfig(arm_angle_jitter=15.0, curved_arm_probability=1.0))}
 FUTURE_STEPS = np.arange(5, 41, 5)  # the paper layout's future rows
 
 

@@ -9,7 +9,8 @@ the rules it implements in its docstring:
 * `config`: `SyntheticWorldConfig` (the knobs), the manoeuvre names (``LEFT``, ``STRAIGHT``, ...) and
   ``WORLD_VERSION``, bumped whenever a seed's world changes (recorded in the dataset manifest).
 * `layout`, the road: a 4-way or T intersection, its lane graph (Argoverse 2 semantics), turn-only
-  lanes, drivable areas and crosswalks.
+  lanes, drivable areas and crosswalks; as options, arms at angles off the multiples of 90 degrees
+  (``arm_angle_jitter``) and roads that bend (``curved_arm_probability``, ``arm_curvature``, ``arm_bend_offset``).
 * `traffic`, who drives where and how: vehicles, buses and cyclists with their manoeuvre, route,
   speed cap, driver parameters and arrival time.
 * `simulation`, how they move: an IDM car follower along each route (leaders on the own, diverging

@@ -3,12 +3,25 @@
 Built in a local frame (the intersection's centre at the origin, arm 0 along +x, arms numbered
 counter-clockwise); `Transform` takes it into the world frame.
 
-* **Layout**: a 4-way or a T intersection (``t_intersection_probability``). Every arm is a straight
-  two-way road with 1-3 incoming and 1-3 outgoing lanes (``lanes_per_approach``; the outgoing count
+* **Layout**: a 4-way or a T intersection (``t_intersection_probability``). Every arm is a two-way road
+  with 1-3 incoming and 1-3 outgoing lanes (``lanes_per_approach``; the outgoing count
   equals the incoming one with ``symmetric_road_probability``), one lane width per scene
   (``lane_width``, 3.2-3.8 m), its own length (``approach_length``), cut into lane segments of
-  ``segment_length``. Traffic drives on the right. The intersection box is a square that clears the
-  widest road by ``corner_margin``.
+  ``segment_length``. Traffic drives on the right. By default every arm is straight, at a multiple of
+  90 degrees, and the intersection box is a square that clears the widest road by ``corner_margin``.
+* **Road geometry** (options, off by default; `Arm` has the arm coordinates): with ``arm_angle_jitter``
+  each arm's direction is drawn within +-jitter degrees of its multiple of 90 (under 22.5, so arms keep
+  their order, over 45 degrees apart, and a straight stays within 45 degrees of straight, a turn beyond);
+  an arm's mouth (where its lanes meet the connectors) moves out, 0.25 m at a time, until every two roads
+  are ``corner_margin`` apart, and the box is the polygon through the arms' mouths joined by straight kerbs,
+  filled out by the connector lanes that bulge past a kerb. With ``curved_arm_probability`` an arm's road
+  bends, ``arm_bend_offset`` metres beyond its mouth (past its crosswalk), at a constant curvature drawn
+  from ``arm_curvature`` to the left or right, for at most 60 degrees (`MAX_ARM_BEND`), then runs
+  straight on; its lanes are concentric arcs of it (polylines of chords at most 1 m along the centre line,
+  boundaries exactly half a lane width out), so neighbours stay parallel. A bend that would come within two
+  sidewalks (3 m each) of another road is halved, up to 4 times, then dropped. Their draws come after the
+  rest of the layout and only when on: off, the world is the default one bit for bit; on, a seed keeps its
+  lane counts, turn lanes, stop signs and crosswalks.
 * **Lane graph** (Argoverse 2 semantics): lanes are directed; ``left_neighbor``/``right_neighbor``
   link adjacent same-direction lanes of the same stretch (lane index 0 is the leftmost, next to the
   centre line); ``successors``/``predecessors`` chain the segments of a lane and link each approach
@@ -20,8 +33,10 @@ counter-clockwise); `Transform` takes it into the world frame.
   such assignments covering the manoeuvres the layout offers (e.g. left-only | straight-only |
   straight+right). A lane allows a manoeuvre iff it has a connector of that kind: a left-only lane's
   only successors are left-turn connectors. `SyntheticWorld.lane_maneuvers` lists the sets.
-* **Drivable areas**: one rectangle per arm (overlapping the box by 0.5 m) and the intersection box.
-  **Crosswalks** (``crosswalk_probability`` per arm) are rectangles across an arm just outside the box.
+* **Drivable areas**: one polygon per arm's road (a rectangle when straight; overlapping the box by 0.5 m)
+  and the intersection box. **Crosswalks** (``crosswalk_probability`` per arm) are rectangles across an arm
+  just outside the box (on its straight stretch before any bend). The manoeuvre of a connector is that of its
+  exit arm (the next arm counter-clockwise: right; the one after: straight; then left).
 """
 
 from __future__ import annotations
@@ -36,7 +51,14 @@ import shapely
 from shapely.geometry import Polygon
 
 from scgan_zoo.scene import LaneSegment, Map
-from scgan_zoo.sources.synthetic.config import LEFT, MANEUVERS, MAX_ARM_BEND, RIGHT, STRAIGHT, SyntheticWorldConfig
+from scgan_zoo.sources.synthetic.config import (
+    LEFT,
+    MANEUVERS,
+    MAX_ARM_BEND,
+    RIGHT,
+    STRAIGHT,
+    SyntheticWorldConfig,
+)
 
 # Arm index offset of the exit arm for each manoeuvre (arms are numbered counter-clockwise).
 _EXIT_ARM = {LEFT: 3, STRAIGHT: 2, RIGHT: 1}
@@ -90,7 +112,8 @@ class Arm:
     def point(self, s: np.ndarray, lat: np.ndarray) -> np.ndarray:
         """``[..., 2]`` points at arm coordinates ``s``, ``lat`` (broadcast)."""
         if self.kappa == 0.0:
-            return np.asarray(s, dtype=np.float64)[..., None] * self.u + np.asarray(lat, dtype=np.float64)[..., None] * self.n
+            s_, lat_ = np.asarray(s, dtype=np.float64)[..., None], np.asarray(lat, dtype=np.float64)[..., None]
+            return s_ * self.u + lat_ * self.n
         s = np.asarray(s, dtype=np.float64)
         lat = np.asarray(lat, dtype=np.float64)[..., None]
         phi = self.kappa * np.clip(s - self.bend, 0.0, self.bend_length)

@@ -37,8 +37,9 @@ accelerations over 0.4 s, with their own noise), so the oracle is somewhat wider
 
 Futures are the true positions (no tracker noise) at the sample's future steps, in the sample's actor
 frame (its logged, noisy pose at t_c). A future that would leave the map before its last point (a faster
-driver than the logged one, near the end of an exit road) continues straight at its last speed; exit roads
-are straight. The draws come from random streams of their own, never the world's: the M prior draws from
+driver than the logged one, near the end of an exit road) continues straight along the route's last heading at
+its last speed (exit roads are straight, or, with ``curved_arm_probability``, may end on a bend, which that
+continuation leaves). The draws come from random streams of their own, never the world's: the M prior draws from
 one seeded by (world seed, actor, whether the manoeuvre is pinned), shared by the samples of one vehicle
 (only their weights differ), the resampling from one seeded by (world seed, actor, t_c). So the world's
 scenes are untouched (byte-identical with or without the oracle), and the oracle of a sample is
