@@ -161,7 +161,7 @@ class Arm:
 class Layout:
     kind: str
     width: float
-    half: float  # half-size of the square intersection box
+    half: float  # half-size of the square intersection box (angled arms: no mouth is nearer the centre)
     speed_limit: float
     arms: dict[int, Arm]
     lanes: dict[int, LaneSegment]  # local frame
@@ -366,8 +366,8 @@ def _jitter_arms(rng: np.random.Generator, jitter: float, arms: dict[int, Arm], 
 
 def _bend_arms(rng: np.random.Generator, cfg: SyntheticWorldConfig, arms: dict[int, Arm], width: float) -> None:
     """Bend each arm with probability ``curved_arm_probability``: from ``arm_bend_offset`` beyond its mouth, at a
-    curvature drawn from ``arm_curvature`` to either side, for at most `MAX_ARM_BEND`. A bend whose road (with a
-    sidewalk each side) comes within a sidewalk of another road's is halved, up to 4 times, then straightened."""
+    curvature drawn from ``arm_curvature`` to either side, for at most `MAX_ARM_BEND`. A bend whose road comes within
+    two sidewalks (`_SIDEWALK` each) of another road is halved, up to 4 times, then straightened."""
     for k in sorted(arms):  # every draw made for every arm, so one arm's outcome never shifts the next one's
         curved = bool(rng.random() < cfg.curved_arm_probability)
         kappa = float(rng.uniform(*cfg.arm_curvature)) * (1.0 if rng.random() < 0.5 else -1.0)
