@@ -493,11 +493,17 @@ def test_config_knobs_shape_the_world():
         ({"noise_correlation": 1.0}, "noise_correlation"),
         ({"red_light_probability": -0.1}, "red_light_probability"),
         ({"red_until": (9.0, 2.0)}, "red_until"),
+        ({"lane_width": [3.8, 3.2]}, "lane_width"),  # a JSON list (``--world``) is checked as a tuple
     ],
 )
 def test_config_rejects_bad_values(kwargs, field):
     with pytest.raises(ValueError, match=field):
         SyntheticWorldConfig(**kwargs)
+
+
+def test_json_list_ranges_become_tuples():
+    cfg = SyntheticWorldConfig(lane_width=[3.3, 3.6])
+    assert cfg.lane_width == (3.3, 3.6) and cfg == SyntheticWorldConfig(lane_width=(3.3, 3.6))
 
 
 def test_bad_seed_is_rejected():

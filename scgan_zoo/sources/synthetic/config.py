@@ -79,6 +79,9 @@ class SyntheticWorldConfig:
     arm_bend_offset: tuple[float, float] = (8.0, 20.0)  # m from the box edge to where a bend starts
 
     def __post_init__(self) -> None:
+        for f in fields(self):  # ranges given as JSON lists (``--world``, a manifest) are checked as the tuples are
+            if isinstance(getattr(self, f.name), list):
+                object.__setattr__(self, f.name, tuple(getattr(self, f.name)))
         if self.num_steps < 1:
             raise ValueError(f"SyntheticWorldConfig.num_steps must be >= 1, got {self.num_steps}")
         for f in fields(self):
