@@ -130,18 +130,54 @@ def evaluation_trainer() -> Any:
                    enable_model_summary=False, limit_val_batches=1.0, limit_test_batches=1.0)
 
 
-def evaluate(task: Any, datamodule: Any, split: str, trainer: Any = None) -> dict[str, Any]:
+SCENE_METRICS = ("per_scene", "per_scene_oracle")
+"""The names `add_scene_metrics` gives its `scgan_zoo.metrics.ByScene` metrics among a task's added metrics."""
+
+
+def add_scene_metrics(task: Any) -> None:
+    """Score the paper's columns and the oracle's per test scene in ``task``'s evaluation (`SCENE_METRICS`:
+    `ByScene` over `paper_metrics()`, and over `oracle_metrics()` on the batches that carry the oracle);
+    a no-op when they are there already."""
+    from scgan_zoo.metrics import ByScene, oracle_metrics, paper_metrics
+
+    if SCENE_METRICS[0] in task.added_metrics["test"]:
+        return
+    task.add_evaluation_metrics({
+        SCENE_METRICS[0]: ByScene(paper_metrics()),
+        SCENE_METRICS[1]: ByScene(oracle_metrics(), requires=("oracle_futures", "oracle_weights")),
+    })
+
+
+def merge_scene_records(*parts: dict[str, Any]) -> dict[str, Any]:
+    """One ``{scene: {"actors", "sums", "counts"}}`` record from `ByScene` results over the same scenes (the
+    columns of each part side by side; a scene only some parts have keeps what those have)."""
+    out: dict[str, Any] = {}
+    for part in parts:
+        for scene, rec in part.items():
+            entry = out.setdefault(scene, {"actors": rec["actors"], "sums": {}, "counts": {}})
+            entry["sums"].update(rec["sums"])
+            entry["counts"].update(rec["counts"])
+    return dict(sorted(out.items()))
+
+
+def evaluate(task: Any, datamodule: Any, split: str, trainer: Any = None, per_scene: bool = False) -> dict[str, Any]:
     """``task``'s evaluation of ``split`` (``"val"``: ``trainer.validate``, ``"test"``: ``trainer.test``) over
     every batch, with the task's fixed evaluation seeds.
 
     Returns the logged metrics without the ``<split>/`` prefix, then the results of the metrics added with
     ``task.add_evaluation_metrics`` (their computed values, dicts included; they replace a logged copy of the
     same name). ``trainer``: the run's own (its batch limits are lifted: a fit may run without validation),
-    default `evaluation_trainer`.
+    default `evaluation_trainer`. ``per_scene``: also ``"per_scene"``, the columns' sums and counts per scene
+    of the split (`add_scene_metrics`, `merge_scene_records`), from which a column's value on any set of the
+    scenes is recomputed (`scgan_zoo.metrics.scenes.pooled_value`).
     """
+    if per_scene:
+        add_scene_metrics(task)
     trainer = trainer or evaluation_trainer()
     trainer.limit_val_batches = trainer.limit_test_batches = 1.0
     run = trainer.validate if split == "val" else trainer.test
     (logged,) = run(task, datamodule=datamodule, verbose=False)
     results = {k.removeprefix(f"{split}/"): float(v) for k, v in sorted(logged.items())}
-    return {**results, **task.evaluation_results.get(split, {})}
+    added = dict(task.evaluation_results.get(split, {}))
+    scenes = merge_scene_records(*(added.pop(name) for name in SCENE_METRICS if name in added))
+    return {**results, **added, **({"per_scene": scenes} if per_scene else {})}

@@ -56,7 +56,9 @@ def table_columns(models: list[str], results: dict[str, dict[str, Any]]) -> list
 
 
 def aggregate(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """Mean, sample std and count over the seeds of one model, per column; plus the shared fields."""
+    """Mean, sample std and count over the seeds of one model, per column; plus the shared fields, each seed's
+    test metrics (``seed_metrics``) and each seed's per-scene test record where it has one (``seed_per_scene``;
+    records written before per-scene results were recorded have none)."""
     first = records[0]
     mean, std = {}, {}
     for k, _ in COLUMNS + ORACLE_COLUMNS:
@@ -64,7 +66,11 @@ def aggregate(records: list[dict[str, Any]]) -> dict[str, Any]:
         if vals:
             mean[k] = statistics.fmean(vals)
             std[k] = statistics.stdev(vals) if len(vals) > 1 else math.nan
-    return {**first, "metrics": mean, "metrics_std": std, "seeds": sorted(r["seed"] for r in records)}
+    per_seed = {r["seed"]: r["metrics"] for r in records}
+    scenes = {r["seed"]: r["test_per_scene"] for r in records if r.get("test_per_scene")}
+    shared = {k: v for k, v in first.items() if k != "test_per_scene"}
+    return {**shared, "metrics": mean, "metrics_std": std, "seeds": sorted(per_seed), "seed_metrics": per_seed,
+            "seed_per_scene": scenes}
 
 
 def _cell(agg: dict[str, Any] | None, k: str) -> str:
@@ -150,50 +156,168 @@ def write_tables(out: Path, results: dict[str, dict[str, Any]], tables: list[str
         write_text(out / f"{t}.csv", csv_table(models, results))
         parts.append(md)
     checked = claims(results)
-    parts.append("### The paper's Table I claim and the diversity checks (test split, means over seeds)\n\n"
+    parts.append("### The paper's claims (Tables I-III) and the diversity checks (test split, means over seeds)\n\n"
                  + claims_markdown(checked))
     write_text(out / "claims.json", json.dumps(checked, indent=2) + "\n")
     write_text(out / "tables.md", "\n".join(parts))
 
 
-def claims(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
-    """The paper's Table I claim and the diversity checks, on the means over seeds of ``results``.
+# The claims: ("rel", text, (model, column), op, factor, (model, column)): left op factor x right;
+# ("abs", text, (model, column), op, bound): left op bound. The paper's figures (Tables I-III) and issue 24's.
+ABLATIONS = ("scgan_1channel", "scgan_mnet", "scgan_no_scene")
+CLAIMS: list[tuple[Any, ...]] = [
+    ("rel", "SC-GAN ord_mean3_avg <= 0.56 x GAN-concat-scene's", ("scgan", "ord_mean3_avg"), "<=", 0.56,
+     ("gan_concat_scene", "ord_mean3_avg")),
+    ("rel", "SC-GAN orfp_mean3_avg <= 0.5 x GAN-concat-scene's", ("scgan", "orfp_mean3_avg"), "<=", 0.5,
+     ("gan_concat_scene", "orfp_mean3_avg")),
+    ("rel", "SC-GAN l2_min20_avg <= 1.1 x GAN-concat-scene's", ("scgan", "l2_min20_avg"), "<=", 1.1,
+     ("gan_concat_scene", "l2_min20_avg")),
+    ("rel", "SC-GAN l2_min20_avg <= 1.1 x SC-GAN-l2's", ("scgan", "l2_min20_avg"), "<=", 1.1, ("scgan_l2", "l2_min20_avg")),
+    ("abs", "SC-GAN oracle_coverage20 >= 0.8", ("scgan", "oracle_coverage20"), ">=", 0.8),
+    ("abs", "SC-GAN oracle_precision20 >= 0.8", ("scgan", "oracle_precision20"), ">=", 0.8),
+    *(("rel", f"SC-GAN {col} < {DISPLAY[m]}'s (Table III)", ("scgan", col), "<", 1.0, (m, col))
+      for m in ABLATIONS for col in ("l2_mean3_avg", "l2_min20_avg")),
+    *(("rel", f"SC-GAN {col} < {DISPLAY[m]}'s (Table III)", ("scgan", col), "<", 1.0, (m, col))
+      for m in ("scgan_mnet", "scgan_no_scene") for col in ("ord_mean3_avg", "orfp_mean3_avg")),
+    ("rel", "SC-GAN-l2 l2_min20_avg <= 0.6 x its own l2_mean3_avg", ("scgan_l2", "l2_min20_avg"), "<=", 0.6,
+     ("scgan_l2", "l2_mean3_avg")),
+    *(("rel", f"{DISPLAY[m]} l2_min20_avg < constant velocity's", (m, "l2_min20_avg"), "<", 1.0,
+       ("constant_velocity", "l2_min20_avg"))
+      for m in ("gan_no_scene", "gan_concat_scene", "gan_lstm_no_scene", "gan_lstm_concat_scene", "scgan", "scgan_l2")),
+]
+OPS = {"<=": lambda a, b: a <= b, "<": lambda a, b: a < b, ">=": lambda a, b: a >= b}
+RESAMPLES = 10_000  # bootstrap resamples of the test scenes per claim
 
-    Each entry: the claim, the two sides' values, the bound, whether it holds (None when a side has not
-    run), and the seeds behind it.
+
+def _scene_arrays(agg: dict[str, Any], column: str, scenes: list[str]) -> tuple[Any, Any]:
+    """``[S, N]`` sums and counts of ``column`` per seed and scene (float64 tensors)."""
+    import torch
+
+    runs = [agg["seed_per_scene"][s] for s in agg["seeds"]]
+    sums = torch.tensor([[r[n]["sums"][column] for n in scenes] for r in runs], dtype=torch.float64)
+    counts = torch.tensor([[r[n]["counts"][column] for n in scenes] for r in runs], dtype=torch.float64)
+    return sums, counts
+
+
+def scene_interval(sides: list[tuple[dict[str, Any], str]], resamples: int = RESAMPLES,
+                   seed: int = 0) -> tuple[list[float] | None, str]:
+    """The 95% bootstrap interval over test scenes of the ratio of the seed means of ``sides`` (one side: its
+    seed mean), ``sides`` = ``[(aggregated record, column), ...]`` (`scgan_zoo.metrics.functional.bootstrap`:
+    one resample of the scenes for both sides and every seed); ``(None, why)`` where it cannot be computed."""
+    from scgan_zoo.metrics.functional.bootstrap import bootstrap_ratio
+
+    scene_sets = []
+    for agg, column in sides:
+        lacking = [s for s in agg["seeds"] if s not in agg.get("seed_per_scene", {})]
+        if lacking:
+            return None, f"no per-scene test record for {agg['model']} seed(s) {lacking} (recorded before they were kept)"
+        for s in agg["seeds"]:
+            per_scene = agg["seed_per_scene"][s]
+            if any(column not in rec["sums"] for rec in per_scene.values()):
+                return None, f"{agg['model']} seed {s} has no per-scene {column}"
+            scene_sets.append(frozenset(per_scene))
+    if len(set(scene_sets)) > 1:
+        return None, "the runs were tested on different scenes"
+    scenes = sorted(scene_sets[0])
+    arrays = [a for agg, column in sides for a in _scene_arrays(agg, column, scenes)]
+    _, low, high = bootstrap_ratio(*arrays, resamples=resamples, seed=seed)
+    return [low, high], f"{len(scenes)} test scenes, {resamples} resamples"
+
+
+def _seed_range(left: dict[str, Any], lcol: str, right: dict[str, Any] | None, rcol: str | None) -> list[float] | None:
+    """The range over seeds of a claim's statistic: the left seed's value over the right seed's (every pair of
+    seeds of two models; seed by seed within one model), or the left seeds' values alone."""
+    lv = {s: m.get(lcol) for s, m in left["seed_metrics"].items()}
+    if right is None:
+        vals = [v for v in lv.values() if v is not None]
+    else:
+        rv = {s: m.get(rcol) for s, m in right["seed_metrics"].items()}
+        pairs = [(a, b) for a in lv for b in rv] if right is not left else [(s, s) for s in lv]
+        vals = [lv[a] / rv[b] for a, b in pairs if lv[a] is not None and rv[b]]
+    return [min(vals), max(vals)] if vals else None
+
+
+def claims(results: dict[str, dict[str, Any]], resamples: int = RESAMPLES) -> list[dict[str, Any]]:
+    """The paper's claims (`CLAIMS`: Table I's against GAN-concat-scene, SC-GAN-l2's, the oracle's coverage and
+    precision, Table III's ablations) and the diversity checks, on the means over seeds of ``results``.
+
+    Each entry: the claim, the two sides (model, column, seed mean and sample std), the operator and factor (or
+    the bound of a claim on one value), the ratio (or the value), whether it holds on the means (None when a
+    side has not run), the seeds behind it and their spread (``seed_range``: the statistic's range over seeds),
+    and ``interval``: its 95% bootstrap interval over the test scenes (`scene_interval`; None where the
+    records have no per-scene results, ``interval_note`` says why) with ``interval_holds`` (True: the whole
+    interval satisfies the claim, False: none of it, None: it straddles the bound or is missing).
     """
-    def value(model: str, key: str) -> float | None:
+    def side(model: str, column: str) -> dict[str, Any]:
         r = results.get(model)
-        return r["metrics"].get(key) if r else None
+        value = r["metrics"].get(column) if r else None
+        std = r["metrics_std"].get(column) if r and value is not None else None
+        return {"model": model, "column": column, "value": value,
+                "std": std if std is not None and math.isfinite(std) else None}
 
     def seeds(*models: str) -> str:
-        return ", ".join(f"{m}: {len(results[m]['seeds'])}" for m in models if m in results) or "-"
+        return ", ".join(f"{m}: {len(results[m]['seeds'])}" for m in dict.fromkeys(models) if m in results) or "-"
 
     out = []
-
-    def check(text: str, left: tuple[str, str], right: tuple[str, str], factor: float) -> None:
-        a, b = value(*left), value(*right)
-        holds = None if a is None or b is None else bool(a <= factor * b)
-        out.append({"claim": text, "left": {"model": left[0], "column": left[1], "value": a},
-                    "right": {"model": right[0], "column": right[1], "value": b}, "factor": factor,
-                    "ratio": (a / b) if (a is not None and b) else None, "holds": holds,
-                    "seeds": seeds(left[0], right[0])})
-
-    for col in ("ord_mean3_avg", "orfp_mean3_avg"):
-        check(f"SC-GAN {col} <= 0.5 x GAN-concat-scene's", ("scgan", col), ("gan_concat_scene", col), 0.5)
-    check("SC-GAN l2_min20_avg <= 1.1 x GAN-concat-scene's", ("scgan", "l2_min20_avg"), ("gan_concat_scene", "l2_min20_avg"), 1.1)
-    check("SC-GAN-l2 l2_min20_avg <= 0.6 x its own l2_mean3_avg", ("scgan_l2", "l2_min20_avg"), ("scgan_l2", "l2_mean3_avg"), 0.6)
-    for m in ("gan_no_scene", "gan_concat_scene", "gan_lstm_no_scene", "gan_lstm_concat_scene", "scgan", "scgan_l2"):
-        check(f"{DISPLAY[m]} l2_min20_avg < constant velocity's", (m, "l2_min20_avg"), ("constant_velocity", "l2_min20_avg"), 1.0)
+    for spec in CLAIMS:
+        kind, text, (lm, lc), op = spec[:4]
+        left = side(lm, lc)
+        a = left["value"]
+        if kind == "rel":
+            factor, (rm, rc) = spec[4], spec[5]
+            right = side(rm, rc)
+            b = right["value"]
+            stat = (a / b) if (a is not None and b) else None
+            bound = factor
+            entry: dict[str, Any] = {"claim": text, "left": left, "right": right, "op": op, "factor": factor,
+                                     "ratio": stat}
+            ran = a is not None and b is not None
+            sides = [(results[lm], lc), (results[rm], rc)] if ran else []
+            spread = _seed_range(results[lm], lc, results[rm], rc) if ran else None
+        else:
+            bound = spec[4]
+            entry = {"claim": text, "left": left, "right": None, "op": op, "bound": bound, "value": a}
+            stat, ran = a, a is not None
+            sides = [(results[lm], lc)] if ran else []
+            spread = _seed_range(results[lm], lc, None, None) if ran else None
+        entry["holds"] = bool(OPS[op](stat, bound)) if ran and stat is not None else None
+        entry["seeds"] = seeds(lm, spec[5][0]) if kind == "rel" else seeds(lm)
+        entry["seed_range"] = spread
+        interval, note = scene_interval(sides, resamples) if ran else (None, "not run")
+        entry["interval"], entry["interval_note"] = interval, note
+        if interval is None or not all(math.isfinite(x) for x in interval):
+            entry["interval_holds"] = None
+        else:
+            ok = [OPS[op](x, bound) for x in interval]
+            entry["interval_holds"] = True if all(ok) else (False if not any(ok) else None)
+        out.append(entry)
     return out
 
 
 def claims_markdown(rows: list[dict[str, Any]]) -> str:
-    lines = ["| claim | left | right | ratio | holds | seeds |", "|---|---:|---:|---:|---|---|"]
+    """The claims as a Markdown table: each side's seed mean ± sample std, the ratio (or value) with its 95%
+    bootstrap interval over test scenes and its range over seeds, and whether it holds."""
+    def fmt(v: float | None) -> str:
+        return "n/a" if v is None else f"{v:.3f}"
+
+    def pm(s: dict[str, Any] | None) -> str:
+        if s is None:
+            return "-"
+        return fmt(s["value"]) + (f" ± {s['std']:.3f}" if s.get("std") is not None else "")
+
+    lines = ["| claim | left | right | ratio or value | 95% interval over test scenes | range over seeds | holds | seeds |",
+             "|---|---:|---:|---:|---|---|---|---|"]
     for c in rows:
-        fmt = lambda v: "n/a" if v is None else f"{v:.3f}"  # noqa: E731
         holds = {True: "yes", False: "**no**", None: "not run"}[c["holds"]]
-        lines.append(f"| {c['claim']} | {fmt(c['left']['value'])} | {fmt(c['right']['value'])} | {fmt(c['ratio'])} | "
+        stat = c["ratio"] if c["right"] is not None else c["value"]
+        iv = c["interval"]
+        if iv is None:
+            interval = f"n/a ({c['interval_note']})" if c["holds"] is not None else "n/a"
+        else:
+            side = {True: "all holds", False: "none holds", None: "straddles"}[c["interval_holds"]]
+            interval = f"[{iv[0]:.3f}, {iv[1]:.3f}] ({side})"
+        spread = "-" if not c["seed_range"] else f"{c['seed_range'][0]:.3f} - {c['seed_range'][1]:.3f}"
+        lines.append(f"| {c['claim']} | {pm(c['left'])} | {pm(c['right'])} | {fmt(stat)} | {interval} | {spread} | "
                      f"{holds} | {c['seeds']} |")
     return "\n".join(lines) + "\n"
 

@@ -32,9 +32,10 @@ Outputs under ``<out>/<name>/``:
   validation columns every ``--val-every`` generator steps, diversity included).
 * ``runs/<config>.seed<S>.json`` per run: CLI arguments, seed, learning rates, generator/optimizer steps,
   training batches, batch size, data counts per split, wall times, the validation and the test metrics
-  (`scgan_zoo.metrics.paper_metrics` keys + ``min20_over_mean3``). A run whose JSON exists (with the same
-  arguments) is skipped, so a killed script resumes; a run also checkpoints every ``--ckpt-every``
-  generator steps in ``--work-dir`` and a restarted run continues from its last checkpoint (exactly:
+  (`scgan_zoo.metrics.paper_metrics` keys + ``min20_over_mean3``), and ``test_per_scene``: per test scene the
+  columns' sums and counts (`scgan_zoo.metrics.ByScene`), which the claims' bootstrap intervals resample. A run
+  whose JSON exists (with the same arguments) is skipped, so a killed script resumes; a run also checkpoints
+  every ``--ckpt-every`` generator steps in ``--work-dir`` and a restarted run continues from its last checkpoint (exactly:
   `TrajectoryGAN` resumes bit for bit), and a run whose final checkpoint exists is only evaluated.
 * ``table1.{md,csv}`` (GAN-only comparison), ``table2.{md,csv}`` (with l2 loss) and ``table3.{md,csv}``
   (critic ablations) in the paper's column layout, and ``tables.md`` with all three.
@@ -178,7 +179,9 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int,
         fit_s = fit_resumable(cli, args, work, result_path.stem)
     log_rows = copy_training_log(work, result_path.with_suffix(".metrics.csv")) if config not in UNTRAINED else 0
     t0 = time.perf_counter()
-    results = {split: evaluate(model, dm, split, trainer) for split in splits}
+    # the test split per scene too: what the claims' bootstrap intervals over test scenes resample
+    results = {split: evaluate(model, dm, split, trainer, per_scene=split == "test") for split in splits}
+    test_per_scene = results.get("test", {}).pop("per_scene", None)
     eval_s = time.perf_counter() - t0
     gan = isinstance(model, TrajectoryGAN)  # SocialLSTMTask takes one optimizer step per batch
     generator_steps = int(model.generator_steps) if gan else None
@@ -207,6 +210,7 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int,
         "training_log": result_path.with_suffix(".metrics.csv").name if log_rows else None,
         "val_metrics": results.get("val", {}),
         "metrics": results.get("test", {}),
+        "test_per_scene": test_per_scene,
         "environment": environment(accelerator=opts.accelerator),
         "finished_utc": utc_now(),
     }

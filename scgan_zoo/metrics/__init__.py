@@ -14,6 +14,9 @@
 * `InterpretMetrics` / `InterpretFromSamples`: the INTERPRET challenge's (INTERACTION) minADE_K, minFDE_K and its
   miss rate (lateral 1 m, a speed-dependent longitudinal threshold in the ground truth's heading frame).
 * `ByManoeuvre`: any of these per manoeuvre class of the ground truth (straight, left turn, U-turn, ...).
+* `ByScene`: the summable states of any of these per scene (``meta["scene_id"]``), to recompute a column on any
+  set of scenes (`scgan_zoo.metrics.scenes.pooled_value`; bootstrap intervals over scenes:
+  `scgan_zoo.metrics.functional.bootstrap`).
 
 The math lives in `scgan_zoo.metrics.functional`.
 """
@@ -37,10 +40,12 @@ from scgan_zoo.metrics.interpret import InterpretFromSamples, InterpretMetrics
 from scgan_zoo.metrics.manoeuvres import ByManoeuvre
 from scgan_zoo.metrics.offroad import OffRoadDistance, OffRoadFalsePositive
 from scgan_zoo.metrics.oracle import OracleCoverage, OracleDisplacementError, OraclePrecision
+from scgan_zoo.metrics.scenes import ByScene, pooled_value
 
 __all__ = [
     "BatchMetric",
     "ByManoeuvre",
+    "ByScene",
     "DisplacementError",
     "BoundaryRefinement",
     "FieldLookup",
@@ -61,6 +66,7 @@ __all__ = [
     "oracle_metrics",
     "paper_metrics",
     "pairwise_sample_distances",
+    "pooled_value",
     "sample_spread",
     "z_sensitivity",
 ]

@@ -31,3 +31,8 @@ class SumCountMetric(Metric):
 
     def compute(self) -> Tensor:
         return _mean_compute(self.total, self.count)
+
+    def sum_count(self) -> tuple[Tensor, Tensor]:
+        """The value as a ratio of summable states, ``compute() == sum / count``: ``(total, count)``. Summing
+        them over parts of a dataset (scenes, say) and dividing gives the value on those parts."""
+        return self.total, self.count

@@ -84,6 +84,12 @@ class BatchMetric(WrapperMetric):
     def compute(self) -> Any:
         return self.metric.compute()
 
+    def sum_count(self) -> tuple[Tensor, Tensor]:
+        """The wrapped metric's ``sum_count()`` (``compute() == sum / count``); AttributeError without one."""
+        if not callable(getattr(self.metric, "sum_count", None)):
+            raise AttributeError(f"{type(self.metric).__name__} keeps no (sum, count) states (no sum_count method)")
+        return self.metric.sum_count()
+
     def reset(self) -> None:
         self.metric.reset()
         super().reset()

@@ -143,6 +143,10 @@ class OffRoadDistance(_OffRoadMetric):
     def compute(self) -> Tensor:
         return _offroad_distance_compute(self.total, self.count)
 
+    def sum_count(self) -> tuple[Tensor, Tensor]:
+        """``(total, count)``: ``compute() == sum / count`` (`scgan_zoo.metrics.base.SumCountMetric.sum_count`)."""
+        return self.total, self.count
+
 
 class OffRoadFalsePositive(_OffRoadMetric):
     """ORFP (%): share of predicted points off the drivable region where the ground truth is on it.
@@ -198,3 +202,7 @@ class OffRoadFalsePositive(_OffRoadMetric):
 
     def compute(self) -> Tensor:
         return _offroad_false_positive_compute(self.off, self.pairs)
+
+    def sum_count(self) -> tuple[Tensor, Tensor]:
+        """``(100 * off, pairs)``: ``compute() == sum / count`` (`scgan_zoo.metrics.base.SumCountMetric.sum_count`)."""
+        return _offroad_false_positive_compute(self.off, torch.ones_like(self.pairs)), self.pairs
