@@ -130,7 +130,7 @@ def evaluation_trainer() -> Any:
                    enable_model_summary=False, limit_val_batches=1.0, limit_test_batches=1.0)
 
 
-SCENE_METRICS = ("per_scene", "per_scene_oracle")
+SCENE_METRICS = ("paper_by_scene", "oracle_by_scene")
 """The names `add_scene_metrics` gives its `scgan_zoo.metrics.ByScene` metrics among a task's added metrics."""
 
 

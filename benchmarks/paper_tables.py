@@ -294,10 +294,35 @@ def export_best(model: str, opts: argparse.Namespace, out: Path, tag: str) -> di
             "seeds_compared": sorted(r["seed"] for r in runs)}
 
 
+def prepare_tables_data(data_config: Path, root: Path) -> dict[str, int]:
+    """``--write-data``: write the synthetic dataset of ``data_config``'s ``data.synthetic`` section at ``root``
+    (`scgan_zoo.data.prepare.ensure_synthetic_dataset`: written when missing, finished when unfinished,
+    regenerated when of another world) and check that its splits have the config's scene counts (a dataset
+    there of other splits is refused, never used as the config's); returns the scenes per split."""
+    from scgan_zoo.data.build import SynthDatasetConfig, synthetic_splits
+    from scgan_zoo.data.prepare import ensure_synthetic_dataset
+
+    try:
+        synthetic = (yaml.safe_load(data_config.read_text()) or {})["data"]["synthetic"]
+        config = SynthDatasetConfig(**synthetic)
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as e:
+        raise SystemExit(f"{data_config}: --write-data needs a data.synthetic section of SynthDatasetConfig fields ({e!r})") from e
+    ensure_synthetic_dataset(root, config, say=lambda m: print(m, file=sys.stderr, flush=True))
+    want = {k: len(v) for k, v in synthetic_splits(config).items()}
+    have = {k: v["scenes"] for k, v in data_counts(root).items()}
+    if have != want:
+        raise SystemExit(f"{root}: a dataset of {have} scenes per split is there, {data_config} asks for {want}; "
+                         "move it away or choose another --data-root")
+    return have
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data-config", type=Path, required=True, help="configs/data/<x>.yaml, merged after the model config")
     p.add_argument("--data-root", type=Path, required=True, help="an existing dataset (manifest.json + shards)")
+    p.add_argument("--write-data", action="store_true",
+                   help="write the data config's data.synthetic dataset at --data-root first where it holds none (or "
+                        "one of another world), and refuse a dataset there whose splits have other scene counts")
     p.add_argument("--name", required=True, help="results go to <out>/<name>/")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     p.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "scgan_zoo_paper_tables",
@@ -338,6 +363,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--export-tag", default=None, help="tag of the exported checkpoints (default: --name)")
     opts = p.parse_args(argv)
     opts.search_steps = opts.search_steps or opts.steps
+    if opts.write_data and not opts.report_only:
+        prepare_tables_data(opts.data_config, opts.data_root)
     if not (opts.data_root / "manifest.json").is_file():
         p.error(f"--data-root {opts.data_root}: no manifest.json (write it with `python -m scgan_zoo data ...`)")
     configs = opts.models or list(dict.fromkeys(m for t in opts.tables for m in TABLES[t][1]))

@@ -24,12 +24,20 @@ if TYPE_CHECKING:
     from scgan_zoo.sources.synthetic.oracle import OracleConfig
 
 
-def split_counts(n: int, val_fraction: float, test_fraction: float) -> tuple[int, int, int]:
-    """(train, val, test) scene counts; val and test get at least one scene each when n >= 3."""
+def split_counts(n: int, val_fraction: float, test_fraction: float, val_scenes: int | None = None,
+                 test_scenes: int | None = None) -> tuple[int, int, int]:
+    """(train, val, test) scene counts; val and test get at least one scene each when n >= 3. ``val_scenes`` /
+    ``test_scenes``, where given, are that split's count instead of its fraction's (at least one train scene
+    must remain)."""
     if not (0 <= val_fraction < 1 and 0 <= test_fraction < 1 and val_fraction + test_fraction < 1):
         raise ValueError(f"bad split fractions val={val_fraction} test={test_fraction}")
-    n_val = max(1 if n >= 3 and val_fraction > 0 else 0, round(n * val_fraction))
-    n_test = max(1 if n >= 3 and test_fraction > 0 else 0, round(n * test_fraction))
+    for name, count in (("val_scenes", val_scenes), ("test_scenes", test_scenes)):
+        if count is not None and (isinstance(count, bool) or not isinstance(count, int) or count < 0):
+            raise ValueError(f"{name} must be a scene count >= 0 or None, got {count!r}")
+    n_val = max(1 if n >= 3 and val_fraction > 0 else 0, round(n * val_fraction)) if val_scenes is None else val_scenes
+    n_test = max(1 if n >= 3 and test_fraction > 0 else 0, round(n * test_fraction)) if test_scenes is None else test_scenes
+    if n_val + n_test >= n:
+        raise ValueError(f"{n} scenes leave no training scene with {n_val} val and {n_test} test scenes")
     return n - n_val - n_test, n_val, n_test
 
 
@@ -98,6 +106,11 @@ class SynthDatasetConfig(SampleLayout):
         seed: dataset seed (the same seed gives the same bytes).
         val_fraction: fraction of scenes in the val split (at least one scene when scenes >= 3).
         test_fraction: fraction of scenes in the test split (at least one scene when scenes >= 3).
+        val_scenes: the val split's number of scenes, in place of ``val_fraction`` (None: the fraction).
+        test_scenes: the test split's number of scenes, in place of ``test_fraction`` (None: the fraction).
+            Splits are by scene index (train the first scenes, then val, then test), so a larger test split
+            by fraction moves scenes out of train; with counts, ``scenes`` and ``test_scenes`` both raised by n
+            keep the train and val scenes and add n test scenes after them.
         scenes_per_shard: scenes whose samples go into one shard (the unit of parallelism and resume).
         time_stride: keep every n-th eligible time step of each actor.
         workers: processes writing shards in parallel (0 or 1: in this process).
@@ -113,6 +126,8 @@ class SynthDatasetConfig(SampleLayout):
     seed: int = 0
     val_fraction: float = 0.1
     test_fraction: float = 0.1
+    val_scenes: int | None = None
+    test_scenes: int | None = None
     scenes_per_shard: int = 4
     time_stride: int = 5
     workers: int = 0
@@ -147,9 +162,11 @@ class SynthDatasetConfig(SampleLayout):
         from scgan_zoo.sources.synthetic import WORLD_VERSION
 
         oracle = self.oracle()
+        # the split counts only where set, so that the manifests of datasets split by fraction stay as they were
+        counts = {k: v for k, v in (("val_scenes", self.val_scenes), ("test_scenes", self.test_scenes)) if v is not None}
         return {"kind": "synthetic", "scenes": self.scenes, "seed": self.seed, "world": dict(self.world),
                 "world_config": self.world_config().to_dict(), "world_version": WORLD_VERSION,
-                "val_fraction": self.val_fraction, "test_fraction": self.test_fraction,
+                "val_fraction": self.val_fraction, "test_fraction": self.test_fraction, **counts,
                 "oracle": None if oracle is None else {**asdict(oracle), "splits": list(ORACLE_SPLITS)}}
 
 
@@ -185,7 +202,8 @@ class SyntheticSceneLoader:
 
 def synthetic_splits(config: SynthDatasetConfig) -> dict[str, list[int]]:
     """The scene indices of each split of the synthetic dataset ``config`` describes."""
-    n_train, n_val, _ = split_counts(config.scenes, config.val_fraction, config.test_fraction)
+    n_train, n_val, _ = split_counts(config.scenes, config.val_fraction, config.test_fraction, config.val_scenes,
+                                     config.test_scenes)
     idx = list(range(config.scenes))
     return {"train": idx[:n_train], "val": idx[n_train : n_train + n_val], "test": idx[n_train + n_val :]}
 

@@ -112,3 +112,39 @@ def test_evaluate_gives_the_logged_metrics_and_the_added_results() -> None:
         assert not any("/" in k for k in out)
         assert out["final_x"] == pytest.approx(float(expected), rel=1e-6)
         assert out["ade"] == pytest.approx(out["l2_min20_avg"], rel=1e-6)  # the same metric, logged by the task
+
+
+def test_evaluate_per_scene_pools_back_to_the_logged_metrics() -> None:
+    import dataclasses
+
+    from lightning.pytorch import LightningDataModule
+    from torch.utils.data import DataLoader
+
+    from scgan_zoo.metrics import pooled_value
+    from scgan_zoo.tasks import ForecastEvaluation
+    from tests.conftest import random_batch
+
+    scenes = (["a", "b", "a"], ["b", "c"])
+    batches = [random_batch(len(ids), seed=s) for s, ids in enumerate(scenes)]
+    batches = [dataclasses.replace(b, meta=[{**m, "scene_id": i} for m, i in zip(b.meta, ids, strict=True)])
+               for b, ids in zip(batches, scenes, strict=True)]
+
+    class Data(LightningDataModule):
+        def val_dataloader(self):
+            return DataLoader(batches, batch_size=None)
+
+        test_dataloader = val_dataloader
+
+        def transfer_batch_to_device(self, batch, device, dataloader_idx):
+            return batch.to(device)
+
+    task = ForecastEvaluation("constant_velocity")
+    out = common.evaluate(task, Data(), "test", per_scene=True)
+    per_scene = out["per_scene"]
+    assert sorted(per_scene) == ["a", "b", "c"] and [per_scene[s]["actors"] for s in "abc"] == [2, 2, 1]
+    for column in ("l2_mean3_avg", "l2_min20_avg", "l2_mean3_final", "spread20_final"):
+        assert pooled_value(per_scene, column) == pytest.approx(out[column], rel=1e-9, abs=1e-12)
+    assert not any(k in out for k in common.SCENE_METRICS)  # merged into per_scene (no oracle here: none of its columns)
+    assert "oracle_coverage20" not in per_scene["a"]["sums"]
+    val = common.evaluate(task, Data(), "val")  # the scene metrics stay added, but their results are not returned
+    assert "per_scene" not in val and not any(k in val for k in common.SCENE_METRICS)

@@ -444,3 +444,25 @@ def write_dataset_skip_bad(out: Path) -> dict:
     wc = WriteConfig(sample=cfg.sample_config(), scenes_per_shard=cfg.scenes_per_shard,
                      time_stride=cfg.time_stride, skip_bad=True)
     return write_dataset(out, refs, SyntheticSceneLoader(cfg.seed, cfg.world), wc, {"kind": "test"})
+
+
+def test_split_scene_counts_replace_the_fractions() -> None:
+    from scgan_zoo.data.build import split_counts, synthetic_splits
+
+    by_fraction = synthetic_splits(SynthDatasetConfig(scenes=48))
+    assert [len(by_fraction[s]) for s in SPLITS] == [38, 5, 5]
+    # more test scenes by count, after the same train and val scenes (the tables' larger test split)
+    by_count = synthetic_splits(SynthDatasetConfig(scenes=48 + 100, val_scenes=5, test_scenes=105))
+    assert by_count["train"] == by_fraction["train"] and by_count["val"] == by_fraction["val"]
+    assert by_count["test"] == list(range(43, 148))
+    # ... while a larger test fraction takes scenes from train
+    bigger = synthetic_splits(SynthDatasetConfig(scenes=48, test_fraction=0.5))
+    assert len(bigger["test"]) == 24 and len(bigger["train"]) == 19
+    assert split_counts(10, 0.1, 0.1, test_scenes=0) == (9, 1, 0)
+    with pytest.raises(ValueError, match="no training scene"):
+        split_counts(10, 0.1, 0.1, val_scenes=2, test_scenes=8)
+    with pytest.raises(ValueError, match="test_scenes"):
+        split_counts(10, 0.1, 0.1, test_scenes=-1)
+    # the manifest records the counts only where they are set (datasets split by fraction keep their manifests)
+    assert "test_scenes" not in SynthDatasetConfig(scenes=48).source_info()
+    assert SynthDatasetConfig(scenes=60, test_scenes=17).source_info()["test_scenes"] == 17
