@@ -3,6 +3,12 @@
 `collect` reads every finished run record under ``<out>/runs`` and aggregates it per model (`aggregate`: mean,
 sample standard deviation and count over the seeds); `write_tables` writes ``table1..3.{md,csv}``,
 ``claims.json`` and ``tables.md`` from them (`paper_tables` runs the models, this module only reads records).
+
+`claims` checks the paper's findings (`CLAIMS`) on the seed means. Each claim's ratio gets a 95% bootstrap
+interval over the test scenes (`scene_interval`): the records' ``test_per_scene`` sums and counts, the scenes
+resampled with replacement, one resample for both sides and every seed, the statistic the ratio of the seed
+means (`scgan_zoo.metrics.functional.bootstrap`). Records written before per-scene results were kept load as
+before and give no interval (the claims table says which).
 """
 
 from __future__ import annotations
@@ -210,7 +216,7 @@ def scene_interval(sides: list[tuple[dict[str, Any], str]], resamples: int = RES
     for agg, column in sides:
         lacking = [s for s in agg["seeds"] if s not in agg.get("seed_per_scene", {})]
         if lacking:
-            return None, f"no per-scene test record for {agg['model']} seed(s) {lacking} (recorded before they were kept)"
+            return None, f"no per-scene test records for {agg['model']} seed(s) {', '.join(map(str, lacking))} (written before they were kept)"
         for s in agg["seeds"]:
             per_scene = agg["seed_per_scene"][s]
             if any(column not in rec["sums"] for rec in per_scene.values()):
@@ -283,7 +289,12 @@ def claims(results: dict[str, dict[str, Any]], resamples: int = RESAMPLES) -> li
         entry["holds"] = bool(OPS[op](stat, bound)) if ran and stat is not None else None
         entry["seeds"] = seeds(lm, spec[5][0]) if kind == "rel" else seeds(lm)
         entry["seed_range"] = spread
-        interval, note = scene_interval(sides, resamples) if ran else (None, "not run")
+        sides_asked = [(lm, lc)] + ([spec[5]] if kind == "rel" else [])
+        absent = [m for m, _ in sides_asked if m not in results]
+        missing = [f"{m}'s records have no {c}" for m, c in sides_asked if m in results and c not in results[m]["metrics"]]
+        why = f"not run: {', '.join(dict.fromkeys(absent))}" if absent else "; ".join(missing)
+        entry["not_run"] = bool(absent)
+        interval, note = scene_interval(sides, resamples) if ran else (None, why)
         entry["interval"], entry["interval_note"] = interval, note
         if interval is None or not all(math.isfinite(x) for x in interval):
             entry["interval_holds"] = None
@@ -296,7 +307,8 @@ def claims(results: dict[str, dict[str, Any]], resamples: int = RESAMPLES) -> li
 
 def claims_markdown(rows: list[dict[str, Any]]) -> str:
     """The claims as a Markdown table: each side's seed mean ± sample std, the ratio (or value) with its 95%
-    bootstrap interval over test scenes and its range over seeds, and whether it holds."""
+    bootstrap interval over test scenes and its range over seeds, and whether it holds ("not run": a side's
+    model has no run; "no data": its records lack the column); why an interval is missing is listed below."""
     def fmt(v: float | None) -> str:
         return "n/a" if v is None else f"{v:.3f}"
 
@@ -307,18 +319,26 @@ def claims_markdown(rows: list[dict[str, Any]]) -> str:
 
     lines = ["| claim | left | right | ratio or value | 95% interval over test scenes | range over seeds | holds | seeds |",
              "|---|---:|---:|---:|---|---|---|---|"]
+    notes: list[str] = []
     for c in rows:
-        holds = {True: "yes", False: "**no**", None: "not run"}[c["holds"]]
+        holds = {True: "yes", False: "**no**", None: "not run" if c.get("not_run") else "no data"}[c["holds"]]
         stat = c["ratio"] if c["right"] is not None else c["value"]
         iv = c["interval"]
-        if iv is None:
-            interval = f"n/a ({c['interval_note']})" if c["holds"] is not None else "n/a"
-        else:
+        if iv is not None:
             side = {True: "all holds", False: "none holds", None: "straddles"}[c["interval_holds"]]
             interval = f"[{iv[0]:.3f}, {iv[1]:.3f}] ({side})"
-        spread = "-" if not c["seed_range"] else f"{c['seed_range'][0]:.3f} - {c['seed_range'][1]:.3f}"
+        elif c["holds"] is None:
+            interval = "n/a"
+        else:
+            if c["interval_note"] not in notes:
+                notes.append(c["interval_note"])
+            interval = f"n/a ({notes.index(c['interval_note']) + 1})"
+        r = c["seed_range"]
+        spread = "-" if not r else (f"{r[0]:.3f}" if r[0] == r[1] else f"{r[0]:.3f} - {r[1]:.3f}")
         lines.append(f"| {c['claim']} | {pm(c['left'])} | {pm(c['right'])} | {fmt(stat)} | {interval} | {spread} | "
                      f"{holds} | {c['seeds']} |")
+    if notes:
+        lines += ["", "No interval: " + "; ".join(f"({i}) {n}" for i, n in enumerate(notes, 1)) + "."]
     return "\n".join(lines) + "\n"
 
 

@@ -26,6 +26,11 @@ record is ``runs/search/<config>.lr<G>_<C>.json``; every run JSON and table name
 
 ``constant_velocity`` (no training) is a row of every table: ``test`` through `ForecastEvaluation`.
 
+Data: ``--data-root`` must hold a dataset, or with ``--write-data`` the one the data config's ``data.synthetic``
+section describes is written there first (`configs/data/synthetic_tables.yaml`: the 2000-step protocol's world
+with the larger test split the claims' intervals need); a dataset there whose splits have other scene counts
+than that section's is then refused.
+
 Outputs under ``<out>/<name>/``:
 
 * ``runs/<config>.seed<S>.metrics.csv``: the run's training curves (losses, critic gradient norm, and the
@@ -38,7 +43,9 @@ Outputs under ``<out>/<name>/``:
   every ``--ckpt-every`` generator steps in ``--work-dir`` and a restarted run continues from its last checkpoint (exactly:
   `TrajectoryGAN` resumes bit for bit), and a run whose final checkpoint exists is only evaluated.
 * ``table1.{md,csv}`` (GAN-only comparison), ``table2.{md,csv}`` (with l2 loss) and ``table3.{md,csv}``
-  (critic ablations) in the paper's column layout, and ``tables.md`` with all three.
+  (critic ablations) in the paper's column layout, and ``tables.md`` with all three and the claims
+  (`benchmarks.paper_report.claims`: each with its ratio's 95% bootstrap interval over the test scenes beside
+  the seeds' spread), also as ``claims.json``.
 
 All files are written atomically (temporary file + rename). Prints a JSON summary. This module runs the
 models; `benchmarks.paper_report` turns the run records into the tables (and is all a ``--report-only``
@@ -365,7 +372,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     opts.search_steps = opts.search_steps or opts.steps
     if opts.write_data and not opts.report_only:
         prepare_tables_data(opts.data_config, opts.data_root)
-    if not (opts.data_root / "manifest.json").is_file():
+    if not opts.report_only and not (opts.data_root / "manifest.json").is_file():  # a report reads only records
         p.error(f"--data-root {opts.data_root}: no manifest.json (write it with `python -m scgan_zoo data ...`)")
     configs = opts.models or list(dict.fromkeys(m for t in opts.tables for m in TABLES[t][1]))
     out = opts.out / opts.name

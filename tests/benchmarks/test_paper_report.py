@@ -77,9 +77,16 @@ def test_claims_hold_fail_or_have_not_run() -> None:
     assert rows["GAN-concat-scene l2_min20_avg < constant velocity's"]["holds"] is True
     assert rows["SC-GAN-l2 l2_min20_avg <= 0.6 x its own l2_mean3_avg"]["holds"] is None
     assert all(c["interval"] is None for c in rows.values())  # no per-scene records
+    assert rows["SC-GAN l2_min20_avg <= 1.1 x SC-GAN-l2's"]["interval_note"] == "not run: scgan_l2"
     md = paper_report.claims_markdown(list(rows.values()))
     assert "not run" in md and "**no**" in md
-    assert "n/a (no per-scene test record for scgan seed(s) [0]" in md
+    # SC-GAN run on data without the oracle: its claims have no data (not "not run")
+    del results["scgan"]["metrics"]["oracle_coverage20"]
+    coverage = next(c for c in paper_report.claims(results) if c["claim"] == "SC-GAN oracle_coverage20 >= 0.8")
+    assert coverage["holds"] is None and not coverage["not_run"]
+    assert coverage["interval_note"] == "scgan's records have no oracle_coverage20"
+    assert "| no data |" in paper_report.claims_markdown([coverage])
+    assert "No interval: (1) no per-scene test records for scgan seed(s) 0 (written before they were kept)" in md
 
 
 def test_claims_intervals_resample_the_test_scenes_of_every_seed(tmp_path: Path) -> None:
@@ -122,7 +129,7 @@ def test_claims_intervals_resample_the_test_scenes_of_every_seed(tmp_path: Path)
     (runs / "gan_concat_scene.seed2.json").write_text(json.dumps(old))
     row = next(c for c in paper_report.claims(paper_report.collect(tmp_path)) if c["claim"].startswith("SC-GAN ord"))
     assert row["interval"] is None and row["holds"] is not None
-    assert "gan_concat_scene seed(s) [2]" in row["interval_note"]
+    assert "gan_concat_scene seed(s) 2 " in row["interval_note"]
 
 
 def test_identical_scenes_give_an_interval_on_the_bound_side() -> None:

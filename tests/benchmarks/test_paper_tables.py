@@ -109,3 +109,22 @@ def test_a_tested_run_records_its_test_scenes(tmp_path: Path) -> None:
     assert "per_scene" not in rec["metrics"] and "per_scene" not in rec["val_metrics"]
     on_disk = json.loads((tmp_path / "runs" / "constant_velocity.seed0.json").read_text())
     assert paper_report.aggregate([on_disk])["seed_per_scene"] == {0: per_scene}
+
+
+def test_the_tables_data_config_has_the_protocol_geometry_and_the_larger_test_split() -> None:
+    import yaml
+
+    from benchmarks.common import REPO, make_cli
+    from scgan_zoo.data.build import SynthDatasetConfig, synthetic_splits
+
+    path = REPO / "benchmarks" / "synthetic_tables.yaml"
+    synthetic = yaml.safe_load(path.read_text())["data"]["synthetic"]
+    splits = synthetic_splits(SynthDatasetConfig(**synthetic))
+    # the committed 2000-step tables' train and val scenes (48 scenes split by the default fractions), 160 test
+    old = synthetic_splits(SynthDatasetConfig(scenes=48))
+    assert splits["train"] == old["train"] and splits["val"] == old["val"] and len(splits["test"]) == 160
+    geometry = [synthetic[k] for k in ("raster_height", "raster_width", "raster_resolution")] + synthetic["raster_origin"]
+    assert geometry == [64, 64, 1.0, 10, 32]  # the protocol's --raster 64 64 1.0 10 32
+    cli = make_cli(["--config", str(REPO / "configs" / "models" / "scgan.yaml"), "--config", str(path),
+                    "--trainer.logger", "false"], threads=1)
+    assert cli.datamodule.hparams.synthetic == synthetic
