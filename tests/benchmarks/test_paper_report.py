@@ -103,7 +103,7 @@ def test_claims_intervals_resample_the_test_scenes_of_every_seed(tmp_path: Path)
     for (m, s), vals in ords.items():
         rec = record(m, s, 1.0)
         order = scenes[::-1] if s % 2 else scenes  # the scenes' order in a record does not matter
-        rec["metrics"]["ord_mean3_avg"] = sum(v * counts[n] for v, n in zip(vals, scenes)) / sum(counts.values())
+        rec["metrics"]["ord_mean3_avg"] = sum(v * counts[n] for v, n in zip(vals, scenes, strict=True)) / sum(counts.values())
         rec["test_per_scene"] = scene_record({n: {"ord_mean3_avg": vals[scenes.index(n)]} for n in order}, counts)
         (runs / f"{m}.seed{s}.json").write_text(json.dumps(rec))
     results = paper_report.collect(tmp_path)
@@ -117,7 +117,7 @@ def test_claims_intervals_resample_the_test_scenes_of_every_seed(tmp_path: Path)
     assert row["interval"] == pytest.approx([low, high], rel=1e-9) and low < row["ratio"] < high
     assert row["interval_note"] == f"6 test scenes, {paper_report.RESAMPLES} resamples"
     assert row["interval_holds"] == (True if high <= 0.56 else (False if low > 0.56 else None))
-    seed_value = {k: sum(v * counts[n] for v, n in zip(vals, scenes)) / sum(counts.values()) for k, vals in ords.items()}
+    seed_value = {k: sum(v * counts[n] for v, n in zip(vals, scenes, strict=True)) / sum(counts.values()) for k, vals in ords.items()}
     pairs = [seed_value[("scgan", a)] / seed_value[("gan_concat_scene", b)] for a in range(3) for b in range(3)]
     assert row["seed_range"] == pytest.approx([min(pairs), max(pairs)])  # every pair of seeds' ratio
     assert row["left"]["std"] == pytest.approx(results["scgan"]["metrics_std"]["ord_mean3_avg"])
