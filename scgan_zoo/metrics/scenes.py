@@ -99,7 +99,7 @@ class ByScene(Metric):
             self.actors.append(torch.tensor([len(rows)], dtype=torch.int64, device=self.device))
 
     def compute(self) -> dict[str, dict[str, Any]]:
-        if not self.keys:
+        if isinstance(self.keys, list) and not self.keys:  # (after a DDP sync the states are tensors)
             return {}
         keys, actors = dim_zero_cat(self.keys), dim_zero_cat(self.actors)
         sums, counts = dim_zero_cat(self.sums), dim_zero_cat(self.counts)

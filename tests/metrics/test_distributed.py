@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 
 import pytest
@@ -11,11 +12,13 @@ import torch.multiprocessing as mp
 
 from scgan_zoo.batch import Batch
 from scgan_zoo.metrics import (
+    ByScene,
     DisplacementError,
     OffRoadDistance,
     OffRoadFalsePositive,
     oracle_metrics,
     paper_metrics,
+    pooled_value,
 )
 from scgan_zoo.metrics.forecasting import leaderboard_metrics, leaderboard_names
 from tests.metrics.helpers import with_oracle
@@ -38,7 +41,8 @@ def _metrics() -> dict:
 
 def _data() -> tuple[torch.Tensor, Batch]:
     preds, batch = _batch(B=5, seed=3)
-    return preds, with_oracle(preds, batch)
+    batch = dataclasses.replace(batch, meta=[{**m, "scene_id": s} for m, s in zip(batch.meta, "xyxyy", strict=True)])
+    return preds, with_oracle(preds, batch)  # scene y spans both ranks' shards
 
 
 def _evaluate(preds: torch.Tensor, batch: Batch) -> dict[str, float]:
@@ -52,6 +56,10 @@ def _evaluate(preds: torch.Tensor, batch: Batch) -> dict[str, float]:
     oracle = oracle_metrics()
     oracle.update(preds, batch)
     values.update({f"oracle/{k}": v.item() for k, v in oracle.compute().items()})
+    by_scene = ByScene(paper_metrics())
+    by_scene.update(preds, batch)
+    per_scene = by_scene.compute()
+    values.update({f"scene/{s}/{k}": pooled_value(per_scene, k, [s]) for s in per_scene for k in paper_metrics()})
     # the samples as weighted modes (probabilities from the first coordinate, fixed per actor)
     probs = torch.softmax(preds[:, :, 0, 0].double(), dim=1).float()
     board = leaderboard_metrics()
@@ -93,5 +101,5 @@ def test_synced_value_equals_single_process(tmp_path):
     # the shards alone disagree with the whole, so the test would catch a missing sync
     lo, hi = SPLITS[0]
     alone = _evaluate(preds[lo:hi], batch[lo:hi])
-    for name in ("ade_mean", "oracle/oracle_coverage20", "oracle/oracle_min20_avg"):
+    for name in ("ade_mean", "oracle/oracle_coverage20", "oracle/oracle_min20_avg", "scene/y/l2_mean3_avg"):
         assert alone[name] != pytest.approx(single[name]), name
