@@ -26,18 +26,26 @@ record is ``runs/search/<config>.lr<G>_<C>.json``; every run JSON and table name
 
 ``constant_velocity`` (no training) is a row of every table: ``test`` through `ForecastEvaluation`.
 
+Data: ``--data-root`` must hold a dataset, or with ``--write-data`` the one the data config's ``data.synthetic``
+section describes is written there first (`configs/data/synthetic_tables.yaml`: the 2000-step protocol's world
+with the larger test split the claims' intervals need); a dataset there whose splits have other scene counts
+than that section's is then refused.
+
 Outputs under ``<out>/<name>/``:
 
 * ``runs/<config>.seed<S>.metrics.csv``: the run's training curves (losses, critic gradient norm, and the
   validation columns every ``--val-every`` generator steps, diversity included).
 * ``runs/<config>.seed<S>.json`` per run: CLI arguments, seed, learning rates, generator/optimizer steps,
   training batches, batch size, data counts per split, wall times, the validation and the test metrics
-  (`scgan_zoo.metrics.paper_metrics` keys + ``min20_over_mean3``). A run whose JSON exists (with the same
-  arguments) is skipped, so a killed script resumes; a run also checkpoints every ``--ckpt-every``
-  generator steps in ``--work-dir`` and a restarted run continues from its last checkpoint (exactly:
+  (`scgan_zoo.metrics.paper_metrics` keys + ``min20_over_mean3``), and ``test_per_scene``: per test scene the
+  columns' sums and counts (`scgan_zoo.metrics.ByScene`), which the claims' bootstrap intervals resample. A run
+  whose JSON exists (with the same arguments) is skipped, so a killed script resumes; a run also checkpoints
+  every ``--ckpt-every`` generator steps in ``--work-dir`` and a restarted run continues from its last checkpoint (exactly:
   `TrajectoryGAN` resumes bit for bit), and a run whose final checkpoint exists is only evaluated.
 * ``table1.{md,csv}`` (GAN-only comparison), ``table2.{md,csv}`` (with l2 loss) and ``table3.{md,csv}``
-  (critic ablations) in the paper's column layout, and ``tables.md`` with all three.
+  (critic ablations) in the paper's column layout, and ``tables.md`` with all three and the claims
+  (`benchmarks.paper_report.claims`: each with its ratio's 95% bootstrap interval over the test scenes beside
+  the seeds' spread), also as ``claims.json``.
 
 All files are written atomically (temporary file + rename). Prints a JSON summary. This module runs the
 models; `benchmarks.paper_report` turns the run records into the tables (and is all a ``--report-only``
@@ -178,7 +186,9 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int,
         fit_s = fit_resumable(cli, args, work, result_path.stem)
     log_rows = copy_training_log(work, result_path.with_suffix(".metrics.csv")) if config not in UNTRAINED else 0
     t0 = time.perf_counter()
-    results = {split: evaluate(model, dm, split, trainer) for split in splits}
+    # the test split per scene too: what the claims' bootstrap intervals over test scenes resample
+    results = {split: evaluate(model, dm, split, trainer, per_scene=split == "test") for split in splits}
+    test_per_scene = results.get("test", {}).pop("per_scene", None)
     eval_s = time.perf_counter() - t0
     gan = isinstance(model, TrajectoryGAN)  # SocialLSTMTask takes one optimizer step per batch
     generator_steps = int(model.generator_steps) if gan else None
@@ -207,6 +217,7 @@ def run_one(config: str, opts: argparse.Namespace, result_path: Path, seed: int,
         "training_log": result_path.with_suffix(".metrics.csv").name if log_rows else None,
         "val_metrics": results.get("val", {}),
         "metrics": results.get("test", {}),
+        "test_per_scene": test_per_scene,
         "environment": environment(accelerator=opts.accelerator),
         "finished_utc": utc_now(),
     }
@@ -290,10 +301,35 @@ def export_best(model: str, opts: argparse.Namespace, out: Path, tag: str) -> di
             "seeds_compared": sorted(r["seed"] for r in runs)}
 
 
+def prepare_tables_data(data_config: Path, root: Path) -> dict[str, int]:
+    """``--write-data``: write the synthetic dataset of ``data_config``'s ``data.synthetic`` section at ``root``
+    (`scgan_zoo.data.prepare.ensure_synthetic_dataset`: written when missing, finished when unfinished,
+    regenerated when of another world) and check that its splits have the config's scene counts (a dataset
+    there of other splits is refused, never used as the config's); returns the scenes per split."""
+    from scgan_zoo.data.build import SynthDatasetConfig, synthetic_splits
+    from scgan_zoo.data.prepare import ensure_synthetic_dataset
+
+    try:
+        synthetic = (yaml.safe_load(data_config.read_text()) or {})["data"]["synthetic"]
+        config = SynthDatasetConfig(**synthetic)
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as e:
+        raise SystemExit(f"{data_config}: --write-data needs a data.synthetic section of SynthDatasetConfig fields ({e!r})") from e
+    ensure_synthetic_dataset(root, config, say=lambda m: print(m, file=sys.stderr, flush=True))
+    want = {k: len(v) for k, v in synthetic_splits(config).items()}
+    have = {k: v["scenes"] for k, v in data_counts(root).items()}
+    if have != want:
+        raise SystemExit(f"{root}: a dataset of {have} scenes per split is there, {data_config} asks for {want}; "
+                         "move it away or choose another --data-root")
+    return have
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data-config", type=Path, required=True, help="configs/data/<x>.yaml, merged after the model config")
     p.add_argument("--data-root", type=Path, required=True, help="an existing dataset (manifest.json + shards)")
+    p.add_argument("--write-data", action="store_true",
+                   help="write the data config's data.synthetic dataset at --data-root first where it holds none (or "
+                        "one of another world), and refuse a dataset there whose splits have other scene counts")
     p.add_argument("--name", required=True, help="results go to <out>/<name>/")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     p.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "scgan_zoo_paper_tables",
@@ -334,7 +370,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--export-tag", default=None, help="tag of the exported checkpoints (default: --name)")
     opts = p.parse_args(argv)
     opts.search_steps = opts.search_steps or opts.steps
-    if not (opts.data_root / "manifest.json").is_file():
+    if opts.write_data and not opts.report_only:
+        prepare_tables_data(opts.data_config, opts.data_root)
+    if not opts.report_only and not (opts.data_root / "manifest.json").is_file():  # a report reads only records
         p.error(f"--data-root {opts.data_root}: no manifest.json (write it with `python -m scgan_zoo data ...`)")
     configs = opts.models or list(dict.fromkeys(m for t in opts.tables for m in TABLES[t][1]))
     out = opts.out / opts.name
