@@ -9,6 +9,13 @@ from typing import Any
 import pytest
 import torch
 
+# One intra-op thread for the whole suite (and, through the environment, for the commands it starts): its models
+# and batches are tiny, and on a 2-core machine a second thread only adds synchronisation; with the cores busy it
+# makes a tiny fit 10-40x slower (timm's small MobileNet forward + backward at batch 4: 0.025 s on one thread
+# against 0.41 s on two, measured with other work on the machine). Tests that time or compare threads set them.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+torch.set_num_threads(1)
+
 from scgan_zoo.batch import Batch
 from scgan_zoo.geometry import RasterGeometry
 from scgan_zoo.render.distance_field import KINK_CORNERS

@@ -164,16 +164,6 @@ def test_data_help_lists_interaction(capsys: pytest.CaptureFixture) -> None:
     assert '.[interaction]' in capsys.readouterr().out
 
 
-@pytest.fixture
-def one_thread():
-    """One intra-op thread: on the shared 2-core test machine more only contend (about 4x faster here)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
-@pytest.mark.usefixtures("one_thread")
 def test_fit_and_test_on_the_interpret_layout(raw_tree: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     data = tmp_path / "data"
     convert(raw_tree, data, "--split", "hash", "--val_fraction", "0.25", "--test_fraction", "0.25",
