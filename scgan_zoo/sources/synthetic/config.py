@@ -59,6 +59,15 @@ class SyntheticWorldConfig:
     pedestrian_heading_noise: float = 0.1
     noise_correlation: float = 0.9  # AR(1) coefficient per 0.1 s step, in [0, 1)
     world_offset: float = 500.0  # intersection centre drawn in [-offset, offset]^2
+    # Lane changes (`scgan_zoo.sources.synthetic.traffic`; 0: off): per vehicle on a multi-lane approach, the
+    # probability that it changes once into an adjacent same-direction lane before the intersection (taking a
+    # manoeuvre that lane allows), its lateral move lasting ``lane_change_duration`` seconds at its desired speed.
+    lane_change_probability: float = 0.0
+    lane_change_duration: tuple[float, float] = (3.0, 6.0)
+    # Left turners yield to oncoming straight / right-turning traffic (`scgan_zoo.sources.synthetic.simulation`;
+    # False: off), accepting a gap of at least their ``critical_gap`` (s, drawn per vehicle).
+    yield_to_oncoming: bool = False
+    critical_gap: tuple[float, float] = (4.0, 6.5)
 
     def __post_init__(self) -> None:
         if self.num_steps < 1:
@@ -82,6 +91,11 @@ class SyntheticWorldConfig:
         w = self.maneuver_weights
         if len(w) != 3 or min(w) < 0 or max(w) <= 0:
             raise ValueError(f"SyntheticWorldConfig.maneuver_weights must be 3 weights >= 0, not all 0, got {w!r}")
+        for name in ("lane_change_duration", "critical_gap"):
+            if getattr(self, name)[0] <= 0:
+                raise ValueError(f"SyntheticWorldConfig.{name} must be positive, got {getattr(self, name)}")
+        if not isinstance(self.yield_to_oncoming, bool):
+            raise ValueError(f"SyntheticWorldConfig.yield_to_oncoming must be True or False, got {self.yield_to_oncoming!r}")
         if not 0.0 <= self.noise_correlation < 1.0:
             raise ValueError(f"SyntheticWorldConfig.noise_correlation must be in [0, 1), got {self.noise_correlation}")
 

@@ -58,14 +58,16 @@ from scgan_zoo.scene import DT, VEHICLE_TYPES, Scene
 from scgan_zoo.schema import TRACK_DT, TimeLayout
 from scgan_zoo.sources.synthetic.config import SyntheticWorldConfig
 from scgan_zoo.sources.synthetic.layout import Layout, Transform
-from scgan_zoo.sources.synthetic.simulation import Sim, _Traffic, simulated_states
-from scgan_zoo.sources.synthetic.traffic import GRID, Agent, draw_vehicle
+from scgan_zoo.sources.synthetic.simulation import Sim, _connector_of, _Traffic, simulated_states
+from scgan_zoo.sources.synthetic.traffic import DRAW, GRID, Agent, draw_vehicle
 from scgan_zoo.sources.synthetic.world import SyntheticWorld, generate_world, simulated_traffic
 
 ACCEL_NOISE_FLOOR = 0.05
 """m/s^2: the least acceleration noise the likelihood assumes (see the module docstring)."""
 _CHUNK = 32  # draws per simulated traffic
 _STREAM = 0x0AC1E  # first entropy word of the oracle's streams: never one of the world's own seeds' streams
+_OPEN, _MANEUVER, _LANE_CHANGE = 0, 1, 2  # what a sample's past pins (0 and 1 as the streams' former False / True)
+_connector = _connector_of
 
 
 @dataclass(frozen=True)
@@ -154,9 +156,18 @@ class SyntheticOracle:
                              f"of {tracks.num_steps}, observed over its history")
         agent = self.agents[target]
         in_connector = self.sim.s[target, t] >= agent.route.lane_start[_connector(self.layout, agent)]
-        draws = self._draws(actor, pinned=bool(in_connector))  # in its connector at t_c its path shows the turn
+        change = agent.route.change
+        started = change is not None and self.sim.s[target, t] >= change.start
+        # in its connector at t_c its path shows the turn (and any lane change); a lane change begun shows itself
+        pinned = _MANEUVER if in_connector else _LANE_CHANGE if started else _OPEN
+        draws = self._draws(actor, pinned)
         _, accel = draws.rollout(self.sim, t0, t, t + 1)
         w = self._history_weights(accel[:, history - history[0]], tracks.states[actor, t + history, 3], history)
+        if pinned == _OPEN:  # a draw whose lane change would have begun by t_c is not of this past
+            consistent = draws.change_start > self.sim.s[target, t]
+            if consistent.any():
+                w = np.where(consistent, w, 0.0)
+                w = w / w.sum()
 
         rng = np.random.default_rng([_STREAM, 1, self.seed, int(actor), int(t)])
         picks, counts = np.unique(rng.choice(len(w), size=self.config.futures, p=w), return_counts=True)
@@ -195,22 +206,27 @@ class SyntheticOracle:
         w = np.exp(log_lik - log_lik.max())
         return w / w.sum()
 
-    def _draws(self, actor: int, pinned: bool) -> _Draws:
+    def _draws(self, actor: int, pinned: int) -> _Draws:
         """The ``candidates`` prior draws of track ``actor``'s open choices (`draw_vehicle`), with what its past
-        fixes kept (``pinned``: its manoeuvre too). Drawn once per actor from a stream of (world seed, actor,
-        pinned), so the samples of one actor share them (only their weights differ); kept for the actor's
-        samples (they come one actor after another)."""
+        fixes kept (``pinned``: `_MANEUVER`, its manoeuvre and lane change too; `_LANE_CHANGE`, its lane change;
+        `_OPEN`, neither). Drawn once per actor and ``pinned`` from a stream of (world seed, actor, pinned), so
+        the samples of one actor share them (only their weights differ); kept for the actor's samples (they come
+        one actor after another)."""
         key = (actor, pinned)
         if key not in self._cache:
             self._cache = {k: v for k, v in self._cache.items() if k[0] == actor}
             target = self.keep[actor]
             orig = self.agents[target]
             arm_k, lane, maneuver = self._turn_of[_connector(self.layout, orig)]
+            if orig.lane_change is not None:
+                lane = orig.lane_change.from_lane  # it started on the lane it left
+            change = DRAW if pinned == _OPEN else orig.lane_change
             rng = np.random.default_rng([_STREAM, 0, self.seed, int(actor), int(pinned)])
             agents = []
             for _ in range(self.config.candidates):
                 drawn = draw_vehicle(rng, self.world_config, self.layout, self._routes, self.layout.arms[arm_k], lane,
-                                      maneuver=maneuver if pinned else None, bus=orig.object_type == "bus")
+                                      maneuver=maneuver if pinned == _MANEUVER else None,
+                                      bus=orig.object_type == "bus", lane_change=change)
                 agents.append(replace(drawn, length=orig.length, width=orig.width, lateral_offset=orig.lateral_offset,
                                       stop_s=orig.stop_s))
             self._cache[key] = _Draws(self.agents, target, agents, self.layout)
@@ -229,11 +245,6 @@ class SyntheticOracle:
             xy[j] += beyond[:, None] * np.array([math.cos(h), math.sin(h)])
         return xy, s < np.array([ag.route.length for ag in draws])[:, None]
 
-def _connector(layout: Layout, agent: Agent) -> int:
-    """The id of the connector lane on an agent's route (every route crosses the box once)."""
-    return next(lid for lid in agent.route.lane_ids if layout.lanes[lid].is_intersection)
-
-
 class _Draws:
     """Draws of one target among the replayed traffic: `_Traffic`s of the world's agents followed by up to
     `_CHUNK` draws each (the draws' pairs are wasted work in the car follower's all-pairs step), reset for
@@ -242,6 +253,7 @@ class _Draws:
     def __init__(self, agents: list[Agent], target: int, draws: list[Agent], layout: Layout) -> None:
         self.target, self.agents, self.n = target, draws, len(agents)
         self.maneuvers = [layout.connector_turns[_connector(layout, d)] for d in draws]
+        self.change_start = np.array([math.inf if d.route.change is None else d.route.change.start for d in draws])
         self.stop_dwell = agents[target].stop_dwell
         self.traffics = []
         for lo in range(0, len(draws), _CHUNK):
@@ -265,11 +277,13 @@ class _Draws:
             # (as the state before step t0: the release check of step t0 - 1, at its time)
             held = (t0 - 1) * DT < traffic.release_time[c]
             traffic.stopping[c] = applies & ((timer < traffic.stop_dwell[c]) | held)
+            traffic.committed[c] = sim.committed[target, t0]  # a left turner already on its way through stays so
             traffic.active[c] = True
             s_part, a_part = np.empty((traffic.s.shape[0] - N, t_end - t0)), np.empty((traffic.s.shape[0] - N, t_end - t0))
             for k, step in enumerate(range(t0, t_end)):
                 traffic.s[:N], traffic.v[:N] = sim.s[:, step], sim.v[:, step]
                 traffic.active[:N] = sim.valid[:, step]
+                traffic.stopping[:N], traffic.committed[:N] = sim.stopping[:, step], sim.committed[:, step]
                 traffic.active[target] = False  # the draws take its place
                 if step <= t_c:
                     traffic.s[c], traffic.v[c] = sim.s[target, step], sim.v[target, step]

@@ -21,12 +21,15 @@ import numpy as np
 
 from scgan_zoo.geometry import HEADING, X, Y
 from scgan_zoo.scene import DT
+from scgan_zoo.sources.synthetic.config import LEFT
 from scgan_zoo.sources.synthetic.layout import Layout
 from scgan_zoo.sources.synthetic.traffic import GRID, Agent
 
 _PREVIEW = 1.0  # seconds of look-ahead on the speed cap
 _DIVERGE_WINDOW = 8.0  # metres into a diverging connector where a car still counts as a leader
 STOP_REACH = 1.0  # metres beyond its minimum gap from the stop position where a stopped car waits out its dwell
+CONFLICT_CLEARANCE = 2.5  # metres between two paths' centrelines within which their vehicles could touch
+_CHANGE_LOOKAHEAD = 10.0  # metres (beyond the braking distance) before its move where a lane changer checks its gap
 
 
 @dataclass
@@ -37,13 +40,14 @@ class Sim:
     valid: np.ndarray  # [N, T]
     stopping: np.ndarray | None = None  # [N, T] bool: still to stop at a stop sign (the state before step t)
     stop_timer: np.ndarray | None = None  # [N, T] s spent stopped at it so far
+    committed: np.ndarray | None = None  # [N, T] bool: a left turner that no longer yields (the state before step t)
 
 
 def simulate(agents: list[Agent], layout: Layout, T: int) -> Sim:
     """Vectorised IDM along each agent's route; see the module docstring."""
     N = len(agents)
     sim = Sim(np.zeros((N, T)), np.zeros((N, T)), np.zeros((N, T)), np.zeros((N, T), dtype=bool),
-              np.zeros((N, T), dtype=bool), np.zeros((N, T)))
+              np.zeros((N, T), dtype=bool), np.zeros((N, T)), np.zeros((N, T), dtype=bool))
     if N == 0:
         return sim
     traffic = _Traffic(agents, layout)
@@ -54,6 +58,7 @@ def simulate(agents: list[Agent], layout: Layout, T: int) -> Sim:
         sim.s[:, t] = traffic.s
         sim.v[:, t] = traffic.v
         sim.stopping[:, t], sim.stop_timer[:, t] = traffic.stopping, traffic.stop_timer
+        sim.committed[:, t] = traffic.committed
         sim.a[:, t] = traffic.step(t * DT)
     return sim
 
@@ -90,6 +95,61 @@ class _Traffic:
         self.stopping = np.isfinite(self.stop_s) & (self.stop_s > self.s)
         self.stop_timer = np.zeros(N)
         self.ar = np.arange(N)
+        self.length = attr["length"]
+        self.b_comf = attr["b_comf"]
+        self.committed = np.zeros(N, dtype=bool)
+        self.changes = any(ag.route.change is not None for ag in agents)
+        if self.changes:
+            self._init_lane_changes(agents, layout, col, lut)
+        self.yields = any(np.isfinite(ag.critical_gap) for ag in agents)
+        if self.yields:
+            self._init_yielding(agents, layout, col)
+
+    def _init_lane_changes(self, agents: list[Agent], layout: Layout, col: dict[int, int], lut: np.ndarray) -> None:
+        """Lane-change tables: per agent its move's route arc lengths (inf: none), per agent and lane column
+        whether the column is of the lane it leaves (``leaving``: seen until its move ends) or joins
+        (``joining``: seen from its move's start), and per route sample the column of the other lane (-1: none)."""
+        N, C = len(agents), len(col)
+        self.change_start, self.change_end = np.full(N, np.inf), np.full(N, np.inf)
+        self.leaving, self.joining = np.zeros((N, C), dtype=bool), np.zeros((N, C), dtype=bool)
+        self.to_lane, self.from_lane = np.full(N, -1), np.full(N, -2)  # columns of the lanes' last segments
+        for i, ag in enumerate(agents):
+            ch = ag.route.change
+            if ch is None:
+                continue
+            self.change_start[i], self.change_end[i] = ch.start, ch.start + ch.length
+            arm = next(a for a in layout.arms.values() if ch.from_lane < a.n_in and ag.route.lane_ids[0] in a.in_chain[ch.from_lane])
+            self.to_lane[i] = col[arm.in_chain[ch.to_lane][-1]]
+            self.from_lane[i] = col[arm.in_chain[ch.from_lane][-1]]
+            for lid, s0 in ag.route.side_lanes.items():
+                self.offset[i, col[lid]] = s0
+            self.leaving[i, [col[lid] for lid in arm.in_chain[ch.from_lane]]] = True
+            self.joining[i, [col[lid] for lid in arm.in_chain[ch.to_lane]]] = True
+        beside = np.concatenate([ag.route.lane_beside if ag.route.lane_beside is not None
+                                 else np.zeros(len(ag.route.lane_at), dtype=np.int64) for ag in agents])
+        self.beside_flat = np.where(beside > 0, lut[beside], -1)
+
+    def _init_yielding(self, agents: list[Agent], layout: Layout, col: dict[int, int]) -> None:
+        """Yielding tables (`conflict_zones`): per pair (turner i, oncoming j) the route arc lengths of their
+        conflict area along i's route (``zone_in``, ``zone_out``) and along j's (``other_in``, ``other_out``), NaN
+        where they do not conflict; per turner the position it waits at (its front at its first zone)."""
+        N = len(agents)
+        zones = conflict_zones(layout)
+        conn = [_connector_of(layout, ag) for ag in agents]
+        start = np.array([ag.route.lane_start[c] for ag, c in zip(agents, conn, strict=True)])
+        self.critical_gap = np.array([ag.critical_gap for ag in agents])
+        self.zone_in, self.zone_out = np.full((N, N), np.nan), np.full((N, N), np.nan)
+        self.other_in, self.other_out = np.full((N, N), np.nan), np.full((N, N), np.nan)
+        for i in np.flatnonzero(np.isfinite(self.critical_gap) & self.interacts):
+            for j in np.flatnonzero(self.interacts):
+                z = zones.get((conn[i], conn[j]))
+                if z is not None and j != i:
+                    self.zone_in[i, j], self.zone_out[i, j] = start[i] + z[0], start[i] + z[1]
+                    self.other_in[i, j], self.other_out[i, j] = start[j] + z[2], start[j] + z[3]
+        self.conflict = np.isfinite(self.zone_in)
+        self.can_yield = self.conflict.any(axis=1)
+        first = np.min(np.where(self.conflict, self.zone_in, np.inf), axis=1)
+        self.yield_pos = first - 0.5 * self.length  # centre position with the front at the first conflict area
 
     def lane_positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Each agent's index into the flat route tables, its lane column and its position on that lane."""
@@ -97,8 +157,33 @@ class _Traffic:
         lane = self.lane_flat[idx]
         return idx, lane, self.s - self.offset[self.ar, lane]
 
+    def gaps(self, level: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Each agent's index into the flat route tables and ``[i, j]`` the bumper gap from i to j where j is an
+        active leader of i (ahead along i's route, on a lane i sees; inf: not a leader). During a lane change
+        a vehicle is in both lanes (a leader on each), and sees each one's traffic (the lane it leaves until its
+        move ends, the one it joins from its start). ``level``: one level with i counts as ahead too (entering)."""
+        s = self.s
+        idx, lane, local = self.lane_positions()
+        ahead = self.offset[:, lane] + (local - s[:, None])  # [i, j]: how far j is ahead along i's route
+        mask = (self.active & self.interacts) & ((ahead >= 0) if level else (ahead > 0)) & self.not_self
+        mask &= ~(self.diverging[:, lane] & (local > _DIVERGE_WINDOW))
+        gap = np.where(mask, ahead - self.half_sum, np.inf)
+        if self.changes:
+            hidden = self.leaving & (s >= self.change_end)[:, None] | self.joining & (s < self.change_start)[:, None]
+            gap[hidden[:, lane]] = np.inf
+            lane2 = self.beside_flat[idx]
+            has2 = lane2 >= 0
+            l2 = np.where(has2, lane2, 0)
+            ahead2 = self.offset[:, l2] + ((s - self.offset[self.ar, l2]) - s[:, None])
+            mask2 = (self.active & self.interacts & has2) & ((ahead2 >= 0) if level else (ahead2 > 0)) & self.not_self
+            mask2 &= ~hidden[:, l2]
+            gap = np.minimum(gap, np.where(mask2, ahead2 - self.half_sum, np.inf))
+        return idx, gap
+
     def admissible(self, i: int, v_i: float) -> tuple[bool, float, float]:
         """Whether agent i fits at its position among active agents, the gap it needs, a safe speed."""
+        if self.changes:
+            return self._admissible_by_gaps(i, v_i)
         s, offset, diverging, half_sum = self.s, self.offset, self.diverging, self.half_sum
         _, lane, local = self.lane_positions()
         others = self.active & self.interacts & self.not_self[i] & ~(diverging[i, lane] & (local > _DIVERGE_WINDOW))
@@ -115,6 +200,21 @@ class _Traffic:
         if np.isfinite(gap_a):
             v_lead = float(self.v[ahead][np.argmin(pos[ahead])])
             v_i = min(v_i, v_lead + (gap_a - self.min_gap[i]) / self.headway[i])
+        return True, need, max(v_i, 0.0)
+
+    def _admissible_by_gaps(self, i: int, v_i: float) -> tuple[bool, float, float]:
+        """`admissible` by the gap matrix (`gaps`: both lanes of a vehicle changing lanes)."""
+        was = self.active[i]
+        self.active[i] = True
+        _, gap = self.gaps(level=True)
+        self.active[i] = was
+        behind = self.active & self.interacts & self.not_self[i]
+        gap_a, gap_b = float(gap[i].min()), float(np.min(gap[behind, i], initial=np.inf))
+        need = self.min_gap[i] + 0.5 * self.headway[i] * v_i
+        if gap_a < need or gap_b < need:
+            return False, need, v_i
+        if np.isfinite(gap_a):
+            v_i = min(v_i, float(self.v[np.argmin(gap[i])]) + (gap_a - self.min_gap[i]) / self.headway[i])
         return True, need, max(v_i, 0.0)
 
     def enter(self, t: int) -> None:
@@ -147,23 +247,24 @@ class _Traffic:
         """One IDM update of the active agents (leaders on the route, stop lines) at scene time ``now`` (s);
         returns the accelerations."""
         s, v = self.s, self.v
-        idx, lane, local = self.lane_positions()
-        ahead = self.offset[:, lane] + (local - s[:, None])  # [i, j]: how far j is ahead along i's route
-        mask = (self.active & self.interacts) & (ahead > 0) & self.not_self
-        mask &= ~(self.diverging[:, lane] & (local > _DIVERGE_WINDOW))
-        gap = np.where(mask, ahead - self.half_sum, np.inf)
+        idx, gap = self.gaps()
         lead = np.argmin(gap, axis=1)
         gap_min = gap[self.ar, lead]
         v_lead = v[lead]
         gap_stop = np.where(self.stopping, self.stop_s - s, np.inf)
-        use_stop = gap_stop < gap_min
-        gap_min = np.where(use_stop, gap_stop, np.where(self.interacts, gap_min, np.inf))
-        v_lead = np.where(use_stop, 0.0, v_lead)
-
         # The IDM lags a falling desired speed; also reading the cap a little ahead keeps curve
         # speeds close to the lateral-acceleration limit.
         preview = self.start + np.minimum(((s + _PREVIEW * v) * (1.0 / GRID)).astype(np.int64), self.last)
         v0 = np.maximum(np.minimum(self.cap_flat[idx], self.cap_flat[preview]), 0.5)
+        hold = gap_stop  # standing obstacles: the stop line, and (options) a lane change's or a yield's wait
+        if self.changes:
+            hold = np.minimum(hold, self._lane_change_hold(gap))
+        if self.yields:
+            hold = np.minimum(hold, self._yield_hold(v0))
+        use_stop = hold < gap_min
+        gap_min = np.where(use_stop, hold, np.where(self.interacts, gap_min, np.inf))
+        v_lead = np.where(use_stop, 0.0, v_lead)
+
         s_star = self.min_gap + np.maximum(0.0, v * self.headway + v * (v - v_lead) / self.two_sqrt_ab)
         interaction = np.where(gap_min < np.inf, (s_star / np.maximum(gap_min, 0.1)) ** 2, 0.0)
         acc = np.minimum(np.maximum(self.a_max * (1.0 - (v / v0) ** 4 - interaction), -8.0), self.a_max)
@@ -181,6 +282,123 @@ class _Traffic:
         self.v = v_new
         self.active &= self.s < self.route_len
         return accel
+
+    def _lane_change_hold(self, gap: np.ndarray) -> np.ndarray:
+        """``[N]`` the gap to where a vehicle's lane change starts, for those that must wait there (inf: none).
+
+        Within its braking distance (and `_CHANGE_LOOKAHEAD`) of its move's start a vehicle checks the lane it
+        joins, at the time it gets there (every vehicle there, and every other vehicle about to change into it,
+        moved on at its speed): it goes when the gap ahead of it is at least its minimum gap plus half its
+        headway, and the one behind it that of the follower; else it waits before the start until there is one.
+        """
+        s, v = self.s, self.v
+        pending = self.active & (s < self.change_start)
+        near = pending & (self.change_start - s < v * v / (2.0 * self.b_comf) + self.min_gap + _CHANGE_LOOKAHEAD)
+        hold = np.full(len(s), np.inf)
+        if not near.any():
+            return hold
+        idx, lane, local = self.lane_positions()
+        lane2 = self.beside_flat[idx]
+        l2 = np.where(lane2 >= 0, lane2, 0)
+        rows = np.flatnonzero(near)
+        dt = (self.change_start[rows] - s[rows]) / np.maximum(v[rows], 1.0)
+        joining = self.joining[rows]
+        pos = np.where(joining[:, lane], self.offset[rows][:, lane] + local, np.nan)
+        pos2 = np.where(joining[:, l2] & (lane2 >= 0), self.offset[rows][:, l2] + (s - self.offset[self.ar, l2]), np.nan)
+        # others about to change into the same lane (same arm: the same arc lengths along the approach)
+        same = (self.to_lane[rows][:, None] == self.to_lane[None, :]) & pending[None, :]
+        pos3 = np.where(same, s[None, :], np.nan)
+        # Priority among those about to change: a vehicle waits for the ones ahead of it that change into its
+        # target lane or out of it into its own, never for those behind (who wait for it): no two wait for each
+        # other.
+        swaps = (self.to_lane[None, :] == self.to_lane[rows][:, None]) | (self.to_lane[None, :] == self.from_lane[rows][:, None])
+        waits_for_me = pending[None, :] & swaps & (s[None, :] < s[rows][:, None])
+        others = (self.active & self.interacts)[None, :] & self.not_self[rows] & ~waits_for_me
+        start = self.change_start[rows][:, None]
+        need = self.min_gap + 0.5 * self.headway * v
+        clear = np.ones(rows.shape[0], dtype=bool)
+        for p in (pos, pos2, pos3):
+            p = p + v[None, :] * dt[:, None]  # where they will be when it gets there
+            ahead_ok = p - start - self.half_sum[rows] >= need[rows][:, None]
+            behind_ok = start - p - self.half_sum[rows] >= need[None, :]
+            clear &= ~(np.isfinite(p) & others & ~ahead_ok & ~behind_ok).any(axis=1)
+        hold[rows[~clear]] = (self.change_start - s)[rows[~clear]]
+        return hold
+
+    def _yield_hold(self, v0: np.ndarray) -> np.ndarray:
+        """``[N]`` the gap to a standing obstacle a yielding rule puts in front of a vehicle (inf: none).
+
+        A left turner that has not committed waits with its front at its first conflict area while an oncoming
+        vehicle (straight or turning right, not held at its own stop line, not yet past their conflict area) would
+        reach that area within its critical gap of the turner's own arrival there (arrival times at the current
+        speed, accelerating at the vehicle's maximum up to its desired speed). It commits (yields no more) when it
+        is within its minimum gap and `STOP_REACH` of its waiting position and nobody is to be yielded to, or
+        once it is past that position. An oncoming vehicle, in turn, stops short of the conflict area of a
+        committed turner still in or before it when it would otherwise get there before the turner is out of
+        it (plus a second): a body already in the area is not driven into.
+        """
+        s, v, half = self.s, self.v, 0.5 * self.length
+        v_top = np.maximum(v0, v)
+        front_j = self.other_in - half[None, :] - s[None, :]  # [i, j]: how far j's front is from the area
+        not_past_j = s[None, :] - half[None, :] < self.other_out
+        t_j = _arrival_time(np.maximum(front_j, 0.0), v[None, :], self.a_max[None, :], v_top[None, :])
+        d_i = self.yield_pos - s
+        t_i = _arrival_time(np.maximum(d_i, 0.0), v, self.a_max, v_top)
+        oncoming = self.conflict & (self.active & ~self.stopping)[None, :] & not_past_j & self.not_self
+        must = oncoming & (t_j < (t_i + self.critical_gap)[:, None])
+        yielding = self.can_yield & self.active & ~self.committed & (d_i > 0) & must.any(axis=1)
+        self.committed |= self.can_yield & self.active & ((d_i <= 0) | (~yielding & (d_i < self.min_gap + STOP_REACH)))
+        hold = np.where(yielding, d_i, np.inf)
+        # oncoming vehicles and committed turners in (or before) their area
+        in_i = self.committed & self.active
+        rest_i = self.zone_out - s[:, None] + half[:, None]  # [i, j]: how far i's rear is from leaving the area
+        leave_i = _arrival_time(np.maximum(rest_i, 0.0), v[:, None], self.a_max[:, None], v_top[:, None])
+        blocks = self.conflict & in_i[:, None] & (rest_i > 0) & (front_j > 0) & (t_j < leave_i + 1.0)
+        return np.minimum(hold, np.min(np.where(blocks, front_j, np.inf), axis=0))
+
+
+def _arrival_time(d: np.ndarray, v: np.ndarray, a: np.ndarray, v_top: np.ndarray) -> np.ndarray:
+    """Seconds to cover ``d`` metres from speed ``v`` accelerating at ``a`` up to ``v_top`` (>= v), then at it."""
+    t_acc = (v_top - v) / a
+    d_acc = 0.5 * (v + v_top) * t_acc
+    accelerating = (np.sqrt(v * v + 2.0 * a * d) - v) / a
+    return np.where(d <= d_acc, accelerating, t_acc + (d - d_acc) / np.maximum(v_top, 0.1))
+
+
+def conflict_zones(layout: Layout) -> dict[tuple[int, int], tuple[float, float, float, float]]:
+    """``(left connector, oncoming connector) -> (z_in, z_out, w_in, w_out)``: where a left turn's path and an
+    oncoming straight or right turn's path come within `CONFLICT_CLEARANCE` of each other, as arc lengths along
+    the left connector (``z``) and along the oncoming one (``w``); pairs that never do are left out (a right turn
+    into another lane of the exit road)."""
+    turn_of = {cid: key for key, cid in layout.connectors.items()}  # cid -> (arm, lane, manoeuvre)
+    dense = {cid: _dense(layout.lanes[cid].centerline) for cid in turn_of}
+    zones = {}
+    for cl, (arm_l, _, m_l) in turn_of.items():
+        if m_l != LEFT:
+            continue
+        p, sp = dense[cl]
+        for co, (arm_o, _, m_o) in turn_of.items():
+            if m_o == LEFT or arm_o != (arm_l + 2) % 4:
+                continue
+            q, sq = dense[co]
+            near = np.hypot(p[:, None, 0] - q[None, :, 0], p[:, None, 1] - q[None, :, 1]) < CONFLICT_CLEARANCE
+            if near.any():
+                zl, zo = sp[near.any(axis=1)], sq[near.any(axis=0)]
+                zones[(cl, co)] = (float(zl.min()), float(zl.max()), float(zo.min()), float(zo.max()))
+    return zones
+
+
+def _dense(line: np.ndarray, spacing: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    """A polyline's points every ``spacing`` metres of arc length, and their arc lengths."""
+    step = np.diff(line, axis=0)
+    cum = np.concatenate([[0.0], np.cumsum(np.sqrt(step[:, 0] ** 2 + step[:, 1] ** 2))])
+    g = np.arange(0.0, cum[-1] + spacing, spacing)
+    return np.stack([np.interp(g, cum, line[:, 0]), np.interp(g, cum, line[:, 1])], axis=1), np.minimum(g, cum[-1])
+
+
+def _connector_of(layout: Layout, agent: Agent) -> int:
+    """The id of the connector lane on an agent's route (every route crosses the box once)."""
+    return next(lid for lid in agent.route.lane_ids if layout.lanes[lid].is_intersection)
 
 
 def _route_offsets(agents: list[Agent], layout: Layout, col: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
