@@ -67,7 +67,7 @@ class SyntheticWorldConfig:
     # Left turners yield to oncoming straight / right-turning traffic (`scgan_zoo.sources.synthetic.simulation`;
     # False: off), accepting a gap of at least their ``critical_gap`` (s, drawn per vehicle).
     yield_to_oncoming: bool = False
-    critical_gap: tuple[float, float] = (4.0, 6.5)
+    critical_gap: tuple[float, float] = (4.0, 5.5)
 
     def __post_init__(self) -> None:
         if self.num_steps < 1:

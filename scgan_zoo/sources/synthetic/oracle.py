@@ -284,6 +284,7 @@ class _Draws:
                 traffic.s[:N], traffic.v[:N] = sim.s[:, step], sim.v[:, step]
                 traffic.active[:N] = sim.valid[:, step]
                 traffic.stopping[:N], traffic.committed[:N] = sim.stopping[:, step], sim.committed[:, step]
+                traffic.accel[:N] = sim.a[:, step - 1] if step > 0 else 0.0
                 traffic.active[target] = False  # the draws take its place
                 if step <= t_c:
                     traffic.s[c], traffic.v[c] = sim.s[target, step], sim.v[target, step]

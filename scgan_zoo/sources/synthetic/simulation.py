@@ -98,6 +98,7 @@ class _Traffic:
         self.length = attr["length"]
         self.b_comf = attr["b_comf"]
         self.committed = np.zeros(N, dtype=bool)
+        self.accel = np.zeros(N)  # of the last step
         self.changes = any(ag.route.change is not None for ag in agents)
         if self.changes:
             self._init_lane_changes(agents, layout, col, lut)
@@ -134,7 +135,9 @@ class _Traffic:
         conflict area along i's route (``zone_in``, ``zone_out``) and along j's (``other_in``, ``other_out``), NaN
         where they do not conflict; per turner the position it waits at (its front at its first zone)."""
         N = len(agents)
-        zones = conflict_zones(layout)
+        zones = layout.__dict__.get("_conflict_zones")
+        if zones is None:  # the oracle builds many `_Traffic`s of one layout: computed once per layout
+            zones = layout.__dict__["_conflict_zones"] = conflict_zones(layout)
         conn = [_connector_of(layout, ag) for ag in agents]
         start = np.array([ag.route.lane_start[c] for ag, c in zip(agents, conn, strict=True)])
         self.critical_gap = np.array([ag.critical_gap for ag in agents])
@@ -148,6 +151,7 @@ class _Traffic:
                     self.other_in[i, j], self.other_out[i, j] = start[j] + z[2], start[j] + z[3]
         self.conflict = np.isfinite(self.zone_in)
         self.can_yield = self.conflict.any(axis=1)
+        self.yield_rows, self.yield_cols = np.flatnonzero(self.can_yield), np.flatnonzero(self.conflict.any(axis=0))
         first = np.min(np.where(self.conflict, self.zone_in, np.inf), axis=1)
         self.yield_pos = first - 0.5 * self.length  # centre position with the front at the first conflict area
 
@@ -259,7 +263,7 @@ class _Traffic:
         hold = gap_stop  # standing obstacles: the stop line, and (options) a lane change's or a yield's wait
         if self.changes:
             hold = np.minimum(hold, self._lane_change_hold(gap))
-        if self.yields:
+        if self.yields and self.yield_rows.size:
             hold = np.minimum(hold, self._yield_hold(v0))
         use_stop = hold < gap_min
         gap_min = np.where(use_stop, hold, np.where(self.interacts, gap_min, np.inf))
@@ -281,6 +285,7 @@ class _Traffic:
         self.s = s + 0.5 * (v + v_new) * DT
         self.v = v_new
         self.active &= self.s < self.route_len
+        self.accel = accel
         return accel
 
     def _lane_change_hold(self, gap: np.ndarray) -> np.ndarray:
@@ -331,38 +336,52 @@ class _Traffic:
         A left turner that has not committed waits with its front at its first conflict area while an oncoming
         vehicle (straight or turning right, not held at its own stop line, not yet past their conflict area) would
         reach that area within its critical gap of the turner's own arrival there (arrival times at the current
-        speed, accelerating at the vehicle's maximum up to its desired speed). It commits (yields no more) when it
+        speed, the oncoming vehicle's at its current acceleration, if it speeds up, the turner's at its maximum,
+        up to their desired speeds: a queue crawling at its leaders' pace is not taken to rush ahead). It commits (yields no more) when it
         is within its minimum gap and `STOP_REACH` of its waiting position and nobody is to be yielded to, or
         once it is past that position. An oncoming vehicle, in turn, stops short of the conflict area of a
         committed turner still in or before it when it would otherwise get there before the turner is out of
         it (plus a second): a body already in the area is not driven into.
         """
         s, v, half = self.s, self.v, 0.5 * self.length
+        rows, cols = self.yield_rows, self.yield_cols  # turners with a conflict, vehicles they conflict with
         v_top = np.maximum(v0, v)
-        front_j = self.other_in - half[None, :] - s[None, :]  # [i, j]: how far j's front is from the area
-        not_past_j = s[None, :] - half[None, :] < self.other_out
-        t_j = _arrival_time(np.maximum(front_j, 0.0), v[None, :], self.a_max[None, :], v_top[None, :])
-        d_i = self.yield_pos - s
-        t_i = _arrival_time(np.maximum(d_i, 0.0), v, self.a_max, v_top)
-        oncoming = self.conflict & (self.active & ~self.stopping)[None, :] & not_past_j & self.not_self
-        must = oncoming & (t_j < (t_i + self.critical_gap)[:, None])
-        yielding = self.can_yield & self.active & ~self.committed & (d_i > 0) & must.any(axis=1)
-        self.committed |= self.can_yield & self.active & ((d_i <= 0) | (~yielding & (d_i < self.min_gap + STOP_REACH)))
-        hold = np.where(yielding, d_i, np.inf)
+        conflict = self.conflict[np.ix_(rows, cols)]
+        s_j, half_j = s[cols][None, :], half[cols][None, :]
+        front_j = self.other_in[np.ix_(rows, cols)] - half_j - s_j  # [i, j]: how far j's front is from the area
+        not_past_j = s_j - half_j < self.other_out[np.ix_(rows, cols)]
+        a_j = np.clip(self.accel, 0.0, self.a_max)[cols][None, :]
+        t_j = _arrival_time(np.maximum(front_j, 0.0), v[cols][None, :], a_j, v_top[cols][None, :])
+        s_i, v_i, half_i, a_i = s[rows], v[rows], half[rows], self.a_max[rows]
+        d_i = self.yield_pos[rows] - s_i
+        t_i = _arrival_time(np.maximum(d_i, 0.0), v_i, a_i, v_top[rows])
+        moving = (self.active & ~self.stopping)[cols][None, :]
+        must = conflict & moving & not_past_j & self.not_self[np.ix_(rows, cols)]
+        must &= t_j < (t_i + self.critical_gap[rows])[:, None]
+        active_i = self.active[rows]
+        yielding = active_i & ~self.committed[rows] & (d_i > 0) & must.any(axis=1)
+        self.committed[rows] |= active_i & ((d_i <= 0) | (~yielding & (d_i < self.min_gap[rows] + STOP_REACH)))
+        hold = np.full(len(s), np.inf)
+        hold[rows] = np.where(yielding, d_i, np.inf)
         # oncoming vehicles and committed turners in (or before) their area
-        in_i = self.committed & self.active
-        rest_i = self.zone_out - s[:, None] + half[:, None]  # [i, j]: how far i's rear is from leaving the area
-        leave_i = _arrival_time(np.maximum(rest_i, 0.0), v[:, None], self.a_max[:, None], v_top[:, None])
-        blocks = self.conflict & in_i[:, None] & (rest_i > 0) & (front_j > 0) & (t_j < leave_i + 1.0)
-        return np.minimum(hold, np.min(np.where(blocks, front_j, np.inf), axis=0))
+        in_i = self.committed[rows] & active_i
+        rest_i = self.zone_out[np.ix_(rows, cols)] - s_i[:, None] + half_i[:, None]  # [i, j]: i's rear to leaving it
+        leave_i = _arrival_time(np.maximum(rest_i, 0.0), v_i[:, None], a_i[:, None], v_top[rows][:, None])
+        blocks = conflict & in_i[:, None] & (rest_i > 0) & (front_j > 0) & (t_j < leave_i + 1.0)
+        hold[cols] = np.minimum(hold[cols], np.min(np.where(blocks, front_j, np.inf), axis=0))
+        return hold
 
 
 def _arrival_time(d: np.ndarray, v: np.ndarray, a: np.ndarray, v_top: np.ndarray) -> np.ndarray:
-    """Seconds to cover ``d`` metres from speed ``v`` accelerating at ``a`` up to ``v_top`` (>= v), then at it."""
-    t_acc = (v_top - v) / a
+    """Seconds to cover ``d`` metres from speed ``v`` accelerating at ``a`` (>= 0) up to ``v_top`` (>= v), then at it
+    (at least 0.1 m/s)."""
+    v_top = np.maximum(v_top, 0.1)
+    speeds_up = a > 1e-6
+    a = np.where(speeds_up, a, 1.0)
+    t_acc = np.where(speeds_up, (v_top - v) / a, 0.0)
     d_acc = 0.5 * (v + v_top) * t_acc
     accelerating = (np.sqrt(v * v + 2.0 * a * d) - v) / a
-    return np.where(d <= d_acc, accelerating, t_acc + (d - d_acc) / np.maximum(v_top, 0.1))
+    return np.where(speeds_up & (d <= d_acc), accelerating, t_acc + (d - d_acc) / np.where(speeds_up, v_top, np.maximum(v, 0.1)))
 
 
 def conflict_zones(layout: Layout) -> dict[tuple[int, int], tuple[float, float, float, float]]:
