@@ -78,6 +78,22 @@ def test_the_options_off_leave_the_world_as_it_was():
         np.testing.assert_allclose(tr.states[tr.valid].sum(axis=0), sums, rtol=1e-9, atol=1e-6)
 
 
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"lane_change_probability": 1.5}, "lane_change_probability"),
+        ({"lane_change_duration": (6.0, 3.0)}, "lane_change_duration"),
+        ({"lane_change_duration": (0.0, 3.0)}, "lane_change_duration"),
+        ({"yield_to_oncoming": 1}, "yield_to_oncoming"),
+        ({"critical_gap": (-1.0, 4.0)}, "critical_gap"),
+        ({"critical_gap": (0.0, 4.0)}, "critical_gap"),
+    ],
+)
+def test_config_rejects_bad_behaviour_options(kwargs, field):
+    with pytest.raises(ValueError, match=f"SyntheticWorldConfig.{field}"):
+        SyntheticWorldConfig(**kwargs)
+
+
 # ------------------------------------------------------------------------------------------ lane changes
 def _neighbour_steps(world, path: list[int]) -> list[tuple[int, int]]:
     lanes = world.scene.map.lanes

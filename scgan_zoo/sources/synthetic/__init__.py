@@ -11,10 +11,10 @@ the rules it implements in its docstring:
 * `layout`, the road: a 4-way or T intersection, its lane graph (Argoverse 2 semantics), turn-only
   lanes, drivable areas and crosswalks.
 * `traffic`, who drives where and how: vehicles, buses and cyclists with their manoeuvre, route,
-  speed cap, driver parameters and arrival time.
+  speed cap, driver parameters and arrival time, and (options) a lane change and a critical gap.
 * `simulation`, how they move: an IDM car follower along each route (leaders on the own, diverging
-  and merging lanes; stop signs and, as an option, red lights; entering and leaving), and the true states it
-  gives.
+  and merging lanes; stop signs and, as options, red lights, lane changes with gap acceptance, and left
+  turners yielding to oncoming traffic; entering and leaving), and the true states it gives.
 * `pedestrians`: the context pedestrians, on crosswalks and sidewalks.
 * `world`, the scene: `generate_world` / `generate_scene` (world frame, Argoverse 2 track conventions,
   tracker noise) and `SyntheticWorld`, the ground truth it knows (lane manoeuvres, connector turns,

@@ -63,7 +63,7 @@ class SyntheticWorldConfig:
     # probability that it changes once into an adjacent same-direction lane before the intersection (taking a
     # manoeuvre that lane allows), its lateral move lasting ``lane_change_duration`` seconds at its desired speed.
     lane_change_probability: float = 0.0
-    lane_change_duration: tuple[float, float] = (3.0, 6.0)
+    lane_change_duration: tuple[float, float] = (3.0, 6.0)  # (the approaches are 45-90 m long)
     # Left turners yield to oncoming straight / right-turning traffic (`scgan_zoo.sources.synthetic.simulation`;
     # False: off), accepting a gap of at least their ``critical_gap`` (s, drawn per vehicle).
     yield_to_oncoming: bool = False

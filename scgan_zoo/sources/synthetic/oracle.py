@@ -16,7 +16,12 @@ What is kept, what is drawn again
 * **Drawn again** from the world's prior (`draw_vehicle`): the manoeuvre among those its lane allows while
   the vehicle is still before its connector at t_c (once in the connector its path shows it), and every
   driver parameter: desired speed, curve comfort (lateral acceleration), maximum acceleration, comfortable
-  braking, headway, minimum gap and stop dwell.
+  braking, headway, minimum gap, stop dwell and (``yield_to_oncoming``) critical gap; whether a left turner
+  waiting at t_c already committed to go is kept.
+* **Lane changes** (``lane_change_probability``): one begun by t_c is kept (its lane, where and how long; the
+  manoeuvre is drawn among those of its target lane); otherwise whether, into which lane and where the vehicle
+  changes is drawn again, and a draw whose change would have begun by t_c (its past shows none) gets weight 0
+  (where no draw is left, which takes every draw changing by then, the weights stand).
 * **Other actors** are replayed as they were: their simulated (noise-free) tracks, which the re-simulated
   target follows as leaders but which do not react to it (a follower may drive through a target that
   brakes harder than the logged one). The draws never see each other.
@@ -39,7 +44,7 @@ Futures are the true positions (no tracker noise) at the sample's future steps, 
 frame (its logged, noisy pose at t_c). A future that would leave the map before its last point (a faster
 driver than the logged one, near the end of an exit road) continues straight at its last speed; exit roads
 are straight. The draws come from random streams of their own, never the world's: the M prior draws from
-one seeded by (world seed, actor, whether the manoeuvre is pinned), shared by the samples of one vehicle
+one seeded by (world seed, actor, what is pinned: 0 nothing, 1 the manoeuvre, 2 a lane change), shared by the samples of one vehicle
 (only their weights differ), the resampling from one seeded by (world seed, actor, t_c). So the world's
 scenes are untouched (byte-identical with or without the oracle), and the oracle of a sample is
 deterministic and does not depend on which other samples are drawn, or in which order.

@@ -7,9 +7,22 @@ agent's speed cap (`scgan_zoo.sources.synthetic.traffic`), read a little ahead. 
 sign stop at the line (at rest within their minimum gap and ``STOP_REACH`` of it) for their dwell
 time, then go; at a red light (an option) they stop there the same way and go when it turns green. Vehicles enter at the far end of their approach (waiting
 until there is room) or start mid-route at t=0, and leave (become invalid) when they run off the end of
-their exit road: every actor is valid on one contiguous run. Not modelled: yielding to crossing
-traffic inside the box (paths of crossing vehicles may briefly overlap there), lane changes, signal
-cycles (a red light turns green once). `simulated_states` turns the simulated arc lengths into true ``[x, y, v, a, heading,
+their exit road: every actor is valid on one contiguous run.
+
+Two options, off by default (with them off nothing of theirs runs):
+
+* **Lane changes** (``lane_change_probability``): during its lateral move a vehicle is in both lanes, a leader
+  for the traffic of each (by the other lane's position beside it) and following the leaders of each: the lane
+  it leaves until its move ends, the lane it joins from its move's start. Before the move it checks the gap in
+  the lane it joins at the time it gets there and waits at the move's start until it has one
+  (`_Traffic._lane_change_hold`).
+* **Yielding** (``yield_to_oncoming``): left turners wait before the conflict area with oncoming straight and
+  right-turning traffic (where their paths come within `CONFLICT_CLEARANCE`, `conflict_zones`) until no such
+  vehicle would reach it within their critical gap; a waiting turner is a leader for those behind it, so queues
+  form; an oncoming vehicle does not drive into a committed turner's area (`_Traffic._yield_hold`).
+
+Not modelled: yielding to other crossing traffic inside the box (paths of crossing vehicles may briefly overlap
+there), signal cycles (a red light turns green once). `simulated_states` turns the simulated arc lengths into true ``[x, y, v, a, heading,
 heading_rate]`` states (speed, IDM acceleration, path heading, speed x path curvature).
 """
 
