@@ -16,8 +16,8 @@ from shapely.geometry import LineString
 from scgan_zoo.data.samples import eligible_targets
 from scgan_zoo.geometry import HEADING, wrap_angle
 from scgan_zoo.metrics.functional.oracle import MATCH_THRESHOLD
-from scgan_zoo.schema import PAPER_LAYOUT, SampleConfig
 from scgan_zoo.scene import DT
+from scgan_zoo.schema import PAPER_LAYOUT, SampleConfig
 from scgan_zoo.sources.synthetic import (
     LEFT,
     RIGHT,
@@ -30,8 +30,8 @@ from scgan_zoo.sources.synthetic import (
     generate_scene,
     generate_world,
 )
-from scgan_zoo.sources.synthetic.oracle import _LANE_CHANGE, _OPEN, _connector, _Draws
 from scgan_zoo.sources.synthetic.layout import build_layout
+from scgan_zoo.sources.synthetic.oracle import _LANE_CHANGE, _OPEN, _connector, _Draws
 from scgan_zoo.sources.synthetic.simulation import CONFLICT_CLEARANCE, simulate, simulated_states
 from scgan_zoo.sources.synthetic.traffic import draw_vehicle
 from scgan_zoo.sources.synthetic.world import simulated_traffic
@@ -131,7 +131,7 @@ def test_lane_changes_are_smooth_and_end_centred_in_the_neighbour_lane(changing)
     """Measured on the track against the map: the signed distance from the centreline of the lane it leaves goes
     monotonically from ~0 to one lane width (up to its constant 0.15 m offset), with bounded lateral acceleration."""
     checked = 0
-    for world, layout, agents, sim in changing:
+    for world, *_ in changing:
         lanes, tr = world.scene.map.lanes, world.scene.tracks
         for k, tid in enumerate(tr.ids):
             steps = _neighbour_steps(world, world.lane_paths.get(tid, []))
@@ -168,7 +168,7 @@ def test_some_vehicles_change_lanes_and_none_overlap_outside_the_box(changing):
     """Rectangles of every pair of vehicles heading the same way (shapely), where both are on lanes outside the
     intersection box: none intersect (shrunk by 0.1 m for the float noise of touching bumpers)."""
     changers = 0
-    for world, layout, agents, sim in changing:
+    for _, layout, agents, sim in changing:
         changers += sum(ag.route.change is not None for ag in agents)
         states, _ = simulated_states(agents, sim, layout)
         veh = [i for i, ag in enumerate(agents) if ag.interacts]
@@ -249,7 +249,8 @@ def _conflicts(layout, agents, sim):
             z = zones.get((ci, cj))
             if z is not None:
                 to_go = z[2] - (sim.s[j] - agents[j].route.lane_start[cj] + 0.5 * agents[j].length)
-                yield i, j, ci, _occupancy(agents, sim, i, ci, z[0], z[1]), _occupancy(agents, sim, j, cj, z[2], z[3]), to_go
+                occ_i, occ_j = _occupancy(agents, sim, i, ci, z[0], z[1]), _occupancy(agents, sim, j, cj, z[2], z[3])
+                yield i, j, ci, occ_i, occ_j, to_go
 
 
 def _entries(occ: np.ndarray) -> np.ndarray:
@@ -342,7 +343,8 @@ def test_a_draw_with_the_vehicles_own_choices_replays_its_track_with_both_option
             agent = oracle.agents[target]
             draws = _Draws(oracle.agents, target, [agent], oracle.layout)
             s, a = draws.rollout(sim, t - 4, t, t + 41)
-            assert np.array_equal(s[0], sim.s[target, t - 4 : t + 41]) and np.array_equal(a[0], sim.a[target, t - 4 : t + 41])
+            window = slice(t - 4, t + 41)
+            assert np.array_equal(s[0], sim.s[target, window]) and np.array_equal(a[0], sim.a[target, window])
             checked += 1
             changes += agent.route.change is not None
             turns += bool(sim.committed[target, t - 4 : t + 41].any())
@@ -361,7 +363,8 @@ def test_the_oracle_draws_the_lane_change_where_the_past_leaves_it_open():
             agent, s_t = oracle.agents[target], oracle.sim.s[target, t]
             change = agent.route.change
             begun = change is not None and s_t >= change.start
-            if s_t >= agent.route.stop_s or (begun and n % 4) or not (begun or s_t + 20.0 < agent.route.stop_s - 10.0):
+            far = s_t + 20.0 < agent.route.stop_s - 10.0
+            if s_t >= agent.route.stop_s or (begun and n % 4) or not (begun or far):
                 continue  # past the stop line, or (to keep it short) most begun ones and those near the line
             f = oracle.futures(actor, t, PAPER_LAYOUT)
             if n % 4 == 0:  # deterministic (another oracle, other samples before it)
@@ -369,8 +372,8 @@ def test_the_oracle_draws_the_lane_change_where_the_past_leaves_it_open():
                 assert np.array_equal(f.xy_world, g.xy_world) and f.maneuvers == g.maneuvers
             logged = oracle.world.scene.tracks.states[actor, t + np.arange(5, 41, 5), :2]
             nearest = np.linalg.norm(f.xy_world - logged, axis=-1).max(axis=-1).min()
-            turn = next((oracle.world.connector_turns[lid] for lid in oracle.world.lane_paths[oracle.scene.tracks.ids[actor]]
-                         if lid in oracle.world.connector_turns), None)
+            path = oracle.world.lane_paths[oracle.scene.tracks.ids[actor]]
+            turn = next((oracle.world.connector_turns[lid] for lid in path if lid in oracle.world.connector_turns), None)
             if turn is not None:
                 assert turn in f.maneuvers  # the logged manoeuvre is among the futures'
             # lateral positions of the futures across the approach (its direction at t_c), from the logged ones

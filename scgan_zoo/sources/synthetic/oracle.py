@@ -44,7 +44,8 @@ Futures are the true positions (no tracker noise) at the sample's future steps, 
 frame (its logged, noisy pose at t_c). A future that would leave the map before its last point (a faster
 driver than the logged one, near the end of an exit road) continues straight at its last speed; exit roads
 are straight. The draws come from random streams of their own, never the world's: the M prior draws from
-one seeded by (world seed, actor, what is pinned: 0 nothing, 1 the manoeuvre, 2 a lane change), shared by the samples of one vehicle
+one seeded by (world seed, actor, what is pinned: 0 nothing, 1 the manoeuvre, 2 a lane change), shared by the
+samples of one vehicle
 (only their weights differ), the resampling from one seeded by (world seed, actor, t_c). So the world's
 scenes are untouched (byte-identical with or without the oracle), and the oracle of a sample is
 deterministic and does not depend on which other samples are drawn, or in which order.

@@ -22,8 +22,8 @@ Two options, off by default (with them off nothing of theirs runs):
   form; an oncoming vehicle does not drive into a committed turner's area (`_Traffic._yield_hold`).
 
 Not modelled: yielding to other crossing traffic inside the box (paths of crossing vehicles may briefly overlap
-there), signal cycles (a red light turns green once). `simulated_states` turns the simulated arc lengths into true ``[x, y, v, a, heading,
-heading_rate]`` states (speed, IDM acceleration, path heading, speed x path curvature).
+there), signal cycles (a red light turns green once). `simulated_states` turns the simulated arc lengths into
+true ``[x, y, v, a, heading, heading_rate]`` states (speed, IDM acceleration, path heading, speed x path curvature).
 """
 
 from __future__ import annotations
@@ -132,7 +132,8 @@ class _Traffic:
             if ch is None:
                 continue
             self.change_start[i], self.change_end[i] = ch.start, ch.start + ch.length
-            arm = next(a for a in layout.arms.values() if ch.from_lane < a.n_in and ag.route.lane_ids[0] in a.in_chain[ch.from_lane])
+            arm = next(a for a in layout.arms.values()
+                       if ch.from_lane < a.n_in and ag.route.lane_ids[0] in a.in_chain[ch.from_lane])
             self.to_lane[i] = col[arm.in_chain[ch.to_lane][-1]]
             self.from_lane[i] = col[arm.in_chain[ch.from_lane][-1]]
             for lid, s0 in ag.route.side_lanes.items():
@@ -275,7 +276,7 @@ class _Traffic:
         v0 = np.maximum(np.minimum(self.cap_flat[idx], self.cap_flat[preview]), 0.5)
         hold = gap_stop  # standing obstacles: the stop line, and (options) a lane change's or a yield's wait
         if self.changes:
-            hold = np.minimum(hold, self._lane_change_hold(gap))
+            hold = np.minimum(hold, self._lane_change_hold())
         if self.yields and self.yield_rows.size:
             hold = np.minimum(hold, self._yield_hold(v0))
         use_stop = hold < gap_min
@@ -301,7 +302,7 @@ class _Traffic:
         self.accel = accel
         return accel
 
-    def _lane_change_hold(self, gap: np.ndarray) -> np.ndarray:
+    def _lane_change_hold(self) -> np.ndarray:
         """``[N]`` the gap to where a vehicle's lane change starts, for those that must wait there (inf: none).
 
         Within its braking distance (and `_CHANGE_LOOKAHEAD`) of its move's start a vehicle checks the lane it
@@ -322,14 +323,16 @@ class _Traffic:
         dt = (self.change_start[rows] - s[rows]) / np.maximum(v[rows], 1.0)
         joining = self.joining[rows]
         pos = np.where(joining[:, lane], self.offset[rows][:, lane] + local, np.nan)
-        pos2 = np.where(joining[:, l2] & (lane2 >= 0), self.offset[rows][:, l2] + (s - self.offset[self.ar, l2]), np.nan)
+        local2 = s - self.offset[self.ar, l2]
+        pos2 = np.where(joining[:, l2] & (lane2 >= 0), self.offset[rows][:, l2] + local2, np.nan)
         # others about to change into the same lane (same arm: the same arc lengths along the approach)
         same = (self.to_lane[rows][:, None] == self.to_lane[None, :]) & pending[None, :]
         pos3 = np.where(same, s[None, :], np.nan)
         # Priority among those about to change: a vehicle waits for the ones ahead of it that change into its
         # target lane or out of it into its own, never for those behind (who wait for it): no two wait for each
         # other.
-        swaps = (self.to_lane[None, :] == self.to_lane[rows][:, None]) | (self.to_lane[None, :] == self.from_lane[rows][:, None])
+        swaps = self.to_lane[None, :] == self.to_lane[rows][:, None]
+        swaps |= self.to_lane[None, :] == self.from_lane[rows][:, None]
         waits_for_me = pending[None, :] & swaps & (s[None, :] < s[rows][:, None])
         others = (self.active & self.interacts)[None, :] & self.not_self[rows] & ~waits_for_me
         start = self.change_start[rows][:, None]
@@ -350,9 +353,9 @@ class _Traffic:
         vehicle (straight or turning right, not held at its own stop line, not yet past their conflict area) would
         reach that area within its critical gap of the turner's own arrival there (arrival times at the current
         speed, the oncoming vehicle's at its current acceleration, if it speeds up, the turner's at its maximum,
-        up to their desired speeds: a queue crawling at its leaders' pace is not taken to rush ahead). It commits (yields no more) when it
-        is within its minimum gap and `STOP_REACH` of its waiting position and nobody is to be yielded to, or
-        once it is past that position. An oncoming vehicle, in turn, stops short of the conflict area of a
+        up to their desired speeds: a queue crawling at its leaders' pace is not taken to rush ahead). It commits
+        (yields no more) when it is within its minimum gap and `STOP_REACH` of its waiting position and nobody is
+        to be yielded to, or once it is past that position. An oncoming vehicle, in turn, stops short of the conflict area of a
         committed turner still in or before it when it would otherwise get there before the turner is out of
         it (plus a second): a body already in the area is not driven into.
         """
@@ -394,7 +397,8 @@ def _arrival_time(d: np.ndarray, v: np.ndarray, a: np.ndarray, v_top: np.ndarray
     t_acc = np.where(speeds_up, (v_top - v) / a, 0.0)
     d_acc = 0.5 * (v + v_top) * t_acc
     accelerating = (np.sqrt(v * v + 2.0 * a * d) - v) / a
-    return np.where(speeds_up & (d <= d_acc), accelerating, t_acc + (d - d_acc) / np.where(speeds_up, v_top, np.maximum(v, 0.1)))
+    cruise = np.where(speeds_up, v_top, np.maximum(v, 0.1))
+    return np.where(speeds_up & (d <= d_acc), accelerating, t_acc + (d - d_acc) / cruise)
 
 
 def conflict_zones(layout: Layout) -> dict[tuple[int, int], tuple[float, float, float, float]]:
