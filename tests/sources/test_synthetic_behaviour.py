@@ -41,12 +41,18 @@ NOISE_FREE = SyntheticWorldConfig(
     pedestrian_position_noise=0.0, pedestrian_heading_noise=0.0,
 )
 CHANGES = replace(NOISE_FREE, lane_change_probability=1.0, lanes_per_approach=(2, 3))
+DENSE = replace(CHANGES, num_vehicles=(30, 40))
 YIELDS = replace(NOISE_FREE, yield_to_oncoming=True, maneuver_weights=(3.0, 1.0, 1.0), num_vehicles=(18, 26))
 
 
 @pytest.fixture(scope="module")
 def changing():
     return [(generate_world(s, CHANGES), *simulated_traffic(s, CHANGES)[1:]) for s in range(8)]
+
+
+@pytest.fixture(scope="module")
+def dense():
+    return [simulated_traffic(s, DENSE)[1:] for s in range(8)]
 
 
 @pytest.fixture(scope="module")
@@ -165,27 +171,64 @@ def test_lane_changes_are_smooth_and_end_centred_in_the_neighbour_lane(changing)
 
 
 def test_some_vehicles_change_lanes_and_none_overlap_outside_the_box(changing):
-    """Rectangles of every pair of vehicles heading the same way (shapely), where both are on lanes outside the
-    intersection box: none intersect (shrunk by 0.1 m for the float noise of touching bumpers)."""
     changers = 0
     for _, layout, agents, sim in changing:
         changers += sum(ag.route.change is not None for ag in agents)
-        states, _ = simulated_states(agents, sim, layout)
-        veh = [i for i, ag in enumerate(agents) if ag.interacts]
-        on_road = np.zeros(sim.valid.shape, dtype=bool)
-        for i in veh:
-            r = agents[i].route
-            lane = r.lane_at[np.minimum((sim.s[i] / 0.5).astype(np.int64), len(r.lane_at) - 1)]
-            on_road[i] = sim.valid[i] & ~np.array([layout.lanes[int(lid)].is_intersection for lid in lane])
-        boxes = {i: _rectangles(states[i], agents[i].length - 0.1, agents[i].width - 0.1) for i in veh}
-        for n, i in enumerate(veh):
-            for j in veh[n + 1 :]:
-                both = on_road[i] & on_road[j]
-                both &= np.abs(wrap_angle(states[i, :, HEADING] - states[j, :, HEADING])) < 0.5
-                both &= np.linalg.norm(states[i, :, :2] - states[j, :, :2], axis=1) < 15.0
-                t = np.flatnonzero(both)
-                assert not shapely.intersects(boxes[i][t], boxes[j][t]).any(), (i, j, t)
+        assert _overlaps_outside_the_box(layout, agents, sim) == []
     assert changers >= 60
+
+
+def test_in_dense_traffic_lane_changers_wait_for_room_and_nobody_overlaps(dense):
+    """Where a lane change starts, the bumper gaps to the vehicles in the lane it joins (by the map: centre within
+    half a lane width of that lane's centreline, heading its way): a few negative ones are two vehicles shifting
+    side by side (one moving on out of that lane as the other moves in); without the gap check 11 % were negative
+    and the 5th percentile -2.5 m (measured on these seeds)."""
+    gaps = []
+    for layout, agents, sim in dense:
+        assert _overlaps_outside_the_box(layout, agents, sim) == []
+        states, _ = simulated_states(agents, sim, layout)
+        for i, ag in enumerate(agents):
+            ch = ag.route.change
+            if ch is None:
+                continue
+            k = np.flatnonzero(sim.valid[i, 1:] & sim.valid[i, :-1] & (sim.s[i, :-1] < ch.start) & (sim.s[i, 1:] >= ch.start))
+            if k.size == 0:
+                continue
+            k = int(k[0]) + 1
+            arm = next(a for a in layout.arms.values() if ag.route.lane_ids[0] in sum(a.in_chain, []))
+            line = np.concatenate([layout.lanes[lid].centerline for lid in arm.in_chain[ch.to_lane]])
+            d = (line[-1] - line[0]) / np.linalg.norm(line[-1] - line[0])
+            for j, other in enumerate(agents):
+                if j == i or not other.interacts or not sim.valid[j, k]:
+                    continue
+                rel = states[j, k, :2] - line[0]
+                heading_ok = abs(wrap_angle(states[j, k, HEADING] - math.atan2(d[1], d[0]))) < 0.5
+                if heading_ok and abs(np.cross(d, rel)) < 0.5 * layout.width and 0 <= rel @ d <= np.linalg.norm(line[-1] - line[0]):
+                    gaps.append(abs((states[j, k, :2] - states[i, k, :2]) @ d) - 0.5 * (ag.length + other.length))
+    g = np.array(gaps)
+    assert g.size >= 150 and np.mean(g < 0) < 0.03 and np.percentile(g, 5) > 2.0, (g.size, np.mean(g < 0))
+
+
+def _overlaps_outside_the_box(layout, agents, sim) -> list[tuple[int, int, int]]:
+    """(i, j, step) where the rectangles of two vehicles heading the same way (shapely) intersect while both are on
+    lanes outside the intersection box (shrunk by 0.1 m for the float noise of touching bumpers)."""
+    states, _ = simulated_states(agents, sim, layout)
+    veh = [i for i, ag in enumerate(agents) if ag.interacts]
+    on_road = np.zeros(sim.valid.shape, dtype=bool)
+    for i in veh:
+        r = agents[i].route
+        lane = r.lane_at[np.minimum((sim.s[i] / 0.5).astype(np.int64), len(r.lane_at) - 1)]
+        on_road[i] = sim.valid[i] & ~np.array([layout.lanes[int(lid)].is_intersection for lid in lane])
+    boxes = {i: _rectangles(states[i], agents[i].length - 0.1, agents[i].width - 0.1) for i in veh}
+    out = []
+    for n, i in enumerate(veh):
+        for j in veh[n + 1 :]:
+            both = on_road[i] & on_road[j]
+            both &= np.abs(wrap_angle(states[i, :, HEADING] - states[j, :, HEADING])) < 0.5
+            both &= np.linalg.norm(states[i, :, :2] - states[j, :, :2], axis=1) < 15.0
+            t = np.flatnonzero(both)
+            out += [(i, j, int(k)) for k in t[shapely.intersects(boxes[i][t], boxes[j][t])]]
+    return out
 
 
 def _rectangles(states: np.ndarray, length: float, width: float) -> np.ndarray:
@@ -267,6 +310,8 @@ def test_no_left_turner_enters_the_conflict_area_while_an_oncoming_car_is_in_it(
                 entries = _entries(a)
                 assert not b[entries[entries >= 10]].any(), (i, j)
     assert pairs >= 20
+    for layout, agents, sim in yielding:  # and the queues behind waiting turners hold their distance
+        assert _overlaps_outside_the_box(layout, agents, sim) == []
     # not vacuous: without yielding they do share it
     shared = 0
     for seed in range(12):

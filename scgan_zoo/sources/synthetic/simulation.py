@@ -229,11 +229,23 @@ class _Traffic:
         behind = self.active & self.interacts & self.not_self[i]
         gap_a, gap_b = float(gap[i].min()), float(np.min(gap[behind, i], initial=np.inf))
         need = self.min_gap[i] + 0.5 * self.headway[i] * v_i
-        if gap_a < need or gap_b < need:
+        if gap_a < need or gap_b < need or not self._may_enter_changing(i, v_i):
             return False, need, v_i
         if np.isfinite(gap_a):
             v_i = min(v_i, float(self.v[np.argmin(gap[i])]) + (gap_a - self.min_gap[i]) / self.headway[i])
         return True, need, max(v_i, 0.0)
+
+    def _may_enter_changing(self, i: int, v_i: float) -> bool:
+        """Whether agent i, entering at speed ``v_i`` too close to its lane change's start to stop before it, has
+        room in the lane it joins (`_change_clear`); True when it can stop (it checks later) or has begun."""
+        start = self.change_start[i]
+        if not self.s[i] < start < self.s[i] + v_i * v_i / (2.0 * self.b_comf[i]) + self.min_gap[i]:
+            return True
+        was = self.v[i]
+        self.v[i] = v_i
+        clear = bool(self._change_clear(np.array([i]))[0])
+        self.v[i] = was
+        return clear
 
     def enter(self, t: int) -> None:
         """Agents whose entry time has come join, farthest along first, where they fit; at t = 0 an initial
@@ -303,23 +315,29 @@ class _Traffic:
         return accel
 
     def _lane_change_hold(self) -> np.ndarray:
-        """``[N]`` the gap to where a vehicle's lane change starts, for those that must wait there (inf: none).
-
-        Within its braking distance (and `_CHANGE_LOOKAHEAD`) of its move's start a vehicle checks the lane it
-        joins, at the time it gets there (every vehicle there, and every other vehicle about to change into it,
-        moved on at its speed): it goes when the gap ahead of it is at least its minimum gap plus half its
-        headway, and the one behind it that of the follower; else it waits before the start until there is one.
-        """
+        """``[N]`` the gap to where a vehicle's lane change starts, for those that must wait there (inf: none):
+        within its braking distance (and `_CHANGE_LOOKAHEAD`) of its move's start, one without room in the lane
+        it joins (`_change_clear`) waits before the start until it has room."""
         s, v = self.s, self.v
         pending = self.active & (s < self.change_start)
         near = pending & (self.change_start - s < v * v / (2.0 * self.b_comf) + self.min_gap + _CHANGE_LOOKAHEAD)
         hold = np.full(len(s), np.inf)
-        if not near.any():
-            return hold
+        if near.any():
+            rows = np.flatnonzero(near)
+            wait = rows[~self._change_clear(rows)]
+            hold[wait] = (self.change_start - s)[wait]
+        return hold
+
+    def _change_clear(self, rows: np.ndarray) -> np.ndarray:
+        """``[R]`` whether the lane each of ``rows`` (vehicles before their lane change) joins has room for it:
+        now and when it gets to its move's start (every vehicle there, and every other vehicle about to change
+        into it, moved on at its speed), the gap ahead of it is at least its minimum gap plus half its headway
+        (times its speed), and the one behind it that of the follower."""
+        s, v = self.s, self.v
+        pending = self.active & (s < self.change_start)
         idx, lane, local = self.lane_positions()
         lane2 = self.beside_flat[idx]
         l2 = np.where(lane2 >= 0, lane2, 0)
-        rows = np.flatnonzero(near)
         dt = (self.change_start[rows] - s[rows]) / np.maximum(v[rows], 1.0)
         joining = self.joining[rows]
         pos = np.where(joining[:, lane], self.offset[rows][:, lane] + local, np.nan)
@@ -335,16 +353,15 @@ class _Traffic:
         swaps |= self.to_lane[None, :] == self.from_lane[rows][:, None]
         waits_for_me = pending[None, :] & swaps & (s[None, :] < s[rows][:, None])
         others = (self.active & self.interacts)[None, :] & self.not_self[rows] & ~waits_for_me
-        start = self.change_start[rows][:, None]
         need = self.min_gap + 0.5 * self.headway * v
         clear = np.ones(rows.shape[0], dtype=bool)
         for p in (pos, pos2, pos3):
-            p = p + v[None, :] * dt[:, None]  # where they will be when it gets there
-            ahead_ok = p - start - self.half_sum[rows] >= need[rows][:, None]
-            behind_ok = start - p - self.half_sum[rows] >= need[None, :]
-            clear &= ~(np.isfinite(p) & others & ~ahead_ok & ~behind_ok).any(axis=1)
-        hold[rows[~clear]] = (self.change_start - s)[rows[~clear]]
-        return hold
+            for when, at in ((0.0, s[rows]), (dt, self.change_start[rows])):  # now, and when it gets there
+                q = p + v[None, :] * np.asarray(when)[..., None]
+                ahead_ok = q - at[:, None] - self.half_sum[rows] >= need[rows][:, None]
+                behind_ok = at[:, None] - q - self.half_sum[rows] >= need[None, :]
+                clear &= ~(np.isfinite(q) & others & ~ahead_ok & ~behind_ok).any(axis=1)
+        return clear
 
     def _yield_hold(self, v0: np.ndarray) -> np.ndarray:
         """``[N]`` the gap to a standing obstacle a yielding rule puts in front of a vehicle (inf: none).
