@@ -437,3 +437,19 @@ def test_the_oracle_draws_the_lane_change_where_the_past_leaves_it_open():
     assert open_ >= 10 and pinned >= 3, (open_, pinned)
     # where the change is open, the futures disagree on the lane: some end a lane width across from others
     assert np.sum(np.array(lateral_spread) > 2.5) >= 3, lateral_spread
+
+
+def test_with_angled_and_bent_roads_too_the_paths_walk_the_graph_and_nobody_overlaps():
+    cfg = replace(DENSE, yield_to_oncoming=True, arm_angle_jitter=15.0, curved_arm_probability=0.7)
+    changed = 0
+    for seed in range(4):
+        world = generate_world(seed, cfg)
+        layout, agents, sim = simulated_traffic(seed, cfg)[1:]
+        lanes = world.scene.map.lanes
+        for path in world.lane_paths.values():
+            steps = _neighbour_steps(world, path)
+            assert len(steps) <= 1 and all(b in lanes[a].successors or (a, b) in steps for a, b in zip(path, path[1:],
+                                                                                                      strict=False))
+            changed += len(steps)
+        assert _overlaps_outside_the_box(layout, agents, sim) == []
+    assert changed >= 20
