@@ -12,10 +12,10 @@ the rules it implements in its docstring:
   lanes, drivable areas and crosswalks; as options, arms at angles off the multiples of 90 degrees
   (``arm_angle_jitter``) and roads that bend (``curved_arm_probability``, ``arm_curvature``, ``arm_bend_offset``).
 * `traffic`, who drives where and how: vehicles, buses and cyclists with their manoeuvre, route,
-  speed cap, driver parameters and arrival time.
+  speed cap, driver parameters and arrival time, and (options) a lane change and a critical gap.
 * `simulation`, how they move: an IDM car follower along each route (leaders on the own, diverging
-  and merging lanes; stop signs and, as an option, red lights; entering and leaving), and the true states it
-  gives.
+  and merging lanes; stop signs and, as options, red lights, lane changes with gap acceptance, and left
+  turners yielding to oncoming traffic; entering and leaving), and the true states it gives.
 * `pedestrians`: the context pedestrians, on crosswalks and sidewalks.
 * `world`, the scene: `generate_world` / `generate_scene` (world frame, Argoverse 2 track conventions,
   tracker noise) and `SyntheticWorld`, the ground truth it knows (lane manoeuvres, connector turns,

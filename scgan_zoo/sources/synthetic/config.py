@@ -77,6 +77,15 @@ class SyntheticWorldConfig:
     curved_arm_probability: float = 0.0
     arm_curvature: tuple[float, float] = (0.005, 0.02)  # 1/m, |curvature| of a bend (radius 50-200 m)
     arm_bend_offset: tuple[float, float] = (8.0, 20.0)  # m from the box edge to where a bend starts
+    # Lane changes (`scgan_zoo.sources.synthetic.traffic`; 0: off): per vehicle on a multi-lane approach, the
+    # probability that it changes once into an adjacent same-direction lane before the intersection (taking a
+    # manoeuvre that lane allows), its lateral move lasting ``lane_change_duration`` seconds at its desired speed.
+    lane_change_probability: float = 0.0
+    lane_change_duration: tuple[float, float] = (3.0, 6.0)  # (the approaches are 45-90 m long)
+    # Left turners yield to oncoming straight / right-turning traffic (`scgan_zoo.sources.synthetic.simulation`;
+    # False: off), accepting a gap of at least their ``critical_gap`` (s, drawn per vehicle).
+    yield_to_oncoming: bool = False
+    critical_gap: tuple[float, float] = (4.0, 5.5)
 
     def __post_init__(self) -> None:
         for f in fields(self):  # ranges given as JSON lists (``--world``, a manifest) are checked as the tuples are
@@ -113,6 +122,11 @@ class SyntheticWorldConfig:
         if self.curved_arm_probability > 0 and self.arm_bend_offset[0] < crosswalk_end:
             raise ValueError(f"SyntheticWorldConfig.arm_bend_offset must start at >= {crosswalk_end} m (beyond the "
                              f"widest crosswalk, 0.5 m + crosswalk_width[1]), got {self.arm_bend_offset!r}")
+        for name in ("lane_change_duration", "critical_gap"):
+            if getattr(self, name)[0] <= 0:
+                raise ValueError(f"SyntheticWorldConfig.{name} must be positive, got {getattr(self, name)}")
+        if not isinstance(self.yield_to_oncoming, bool):
+            raise ValueError(f"SyntheticWorldConfig.yield_to_oncoming must be True or False, got {self.yield_to_oncoming!r}")
         if not 0.0 <= self.noise_correlation < 1.0:
             raise ValueError(f"SyntheticWorldConfig.noise_correlation must be in [0, 1), got {self.noise_correlation}")
 
