@@ -214,7 +214,10 @@ class Av2DatasetConfig(SampleLayout):
     Splits: with ``split="by_folder"`` a scenario goes to the split named by the first folder of its
     path (the root itself included, so ``--root .../val`` works) that is a key of ``split_map`` (default: train/val/test map to themselves;
     others go to ``default_split``). With ``split="hash"`` scenarios are ordered by the SHA-1 of their
-    id and cut into train/val/test by ``val_fraction``/``test_fraction`` (deterministic, by scene).
+    id and cut into train/val/test by ``val_fraction``/``test_fraction`` (deterministic, by scene). With
+    ``split="list"`` ``split_scenarios`` names each split's scenarios (ids or unique id prefixes, e.g. the
+    first 8 characters), so scenarios can be rotated through the splits as folds; a scenario it does not
+    name is not converted.
     Targets: ``targets="all"`` takes every moving vehicle/bus fully observed over its sample, at every step
     (the paper used every actor at every step); ``"focal"`` and ``"scored"`` follow the challenge: one sample
     per focal track (``"focal"``, the single-agent track) or per scored and focal track (category >= 2,
@@ -224,8 +227,9 @@ class Av2DatasetConfig(SampleLayout):
     (`scgan_zoo.data.filters`); the manifest records the rule of each split (``splits.<split>.eligibility``).
 
     Args:
-        split: "by_folder" (train/val/test folders) or "hash" (by scenario id).
+        split: "by_folder" (train/val/test folders), "hash" (by scenario id) or "list" (``split_scenarios``).
         split_map: folder name -> output split, for split="by_folder".
+        split_scenarios: output split (train/val/test) -> scenario ids or unique id prefixes, for split="list".
         default_split: output split of scenarios under no folder of split_map.
         val_fraction: fraction of scenarios in val, for split="hash".
         test_fraction: fraction of scenarios in test, for split="hash".
@@ -237,11 +241,12 @@ class Av2DatasetConfig(SampleLayout):
         skip_bad: log, count and skip unreadable scenarios and failing samples instead of stopping.
     """
 
-    split: Literal["by_folder", "hash"] = "by_folder"
+    split: Literal["by_folder", "hash", "list"] = "by_folder"
     split_map: dict[str, str] = field(default_factory=lambda: {"train": "train", "val": "val", "test": "test"})
     default_split: str = "train"
     val_fraction: float = 0.1
     test_fraction: float = 0.1
+    split_scenarios: dict[str, list[str]] | None = None
     targets: Literal["all", "scored", "focal"] = "all"
     current_step: int = 49
     scenes_per_shard: int = 16
@@ -290,9 +295,39 @@ def av2_splits(root: Path, config: Av2DatasetConfig) -> dict[str, list[str]]:
             parts = (root.name, *p.relative_to(root).parts[:-2])  # root itself may be a split folder
             split = next((config.split_map[x] for x in parts if x in config.split_map), config.default_split)
             groups.setdefault(split, []).append(p)
+    elif config.split == "list":
+        groups = listed_splits(root, paths, config.split_scenarios)
     else:
-        raise ValueError(f"Av2DatasetConfig.split must be 'by_folder' or 'hash', got {config.split!r}")
+        raise ValueError(f"Av2DatasetConfig.split must be 'by_folder', 'hash' or 'list', got {config.split!r}")
     return {k: [str(p) for p in v] for k, v in groups.items()}
+
+
+def listed_splits(root: Path, paths: list[Path], split_scenarios: dict[str, list[str]] | None) -> dict[str, list[Path]]:
+    """``paths`` (scenario parquets, their folder named by the scenario id) grouped by ``split_scenarios``
+    (split -> ids or unique id prefixes), in its order; an unknown split, a name matching no scenario or
+    several, and a scenario named twice are errors naming the entry."""
+    from scgan_zoo.data.codec import SPLITS
+
+    if not split_scenarios:
+        raise ValueError("Av2DatasetConfig.split_scenarios: split='list' needs the scenario ids of each split, "
+                         "e.g. {train: [0a1e6f0a], val: [7fab2350], test: [adcf7d18]}")
+    by_id = {p.parent.name: p for p in paths}
+    groups: dict[str, list[Path]] = {}
+    owner: dict[str, str] = {}
+    for split, names in split_scenarios.items():
+        if split not in SPLITS:
+            raise ValueError(f"Av2DatasetConfig.split_scenarios: split {split!r} is none of {list(SPLITS)}")
+        for name in names:
+            hits = [i for i in by_id if i.startswith(str(name))] if name else []
+            if len(hits) != 1:
+                why = "matches no scenario" if not hits else f"matches {len(hits)} scenarios ({', '.join(sorted(hits))})"
+                raise ValueError(f"Av2DatasetConfig.split_scenarios.{split}: {name!r} {why} under {root}")
+            if hits[0] in owner:
+                raise ValueError(f"Av2DatasetConfig.split_scenarios: scenario {hits[0]} is named in both "
+                                 f"{owner[hits[0]]} and {split}")
+            owner[hits[0]] = split
+            groups.setdefault(split, []).append(by_id[hits[0]])
+    return groups
 
 
 def write_av2_dataset(root: Path, out: Path, config: Av2DatasetConfig, progress=None,
@@ -306,6 +341,8 @@ def write_av2_dataset(root: Path, out: Path, config: Av2DatasetConfig, progress=
     source = {"kind": "av2", "root": str(root), "split": config.split, "split_map": config.split_map,
               "default_split": config.default_split, "val_fraction": config.val_fraction,
               "test_fraction": config.test_fraction, "scenarios": sum(len(v) for v in refs.values())}
+    if config.split == "list":
+        source["split_scenarios"] = {k: [Path(p).parent.name for p in v] for k, v in refs.items()}
     return write_dataset(Path(out), refs, Av2SceneLoader(), wc, source, workers=config.workers, progress=progress,
                          partition=partition, executor=executor)
 
