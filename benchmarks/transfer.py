@@ -1,9 +1,9 @@
 """Pretrain on the synthetic world, fine-tune on real roads (issue 27, item 3): the Argoverse 2 sample's three
 scenarios rotated through train / val / test, four predictors per fold on its test scenario.
 
-    nice python -m benchmarks.transfer --steps 300 --part 0/2 &     # two processes, one thread each
-    nice python -m benchmarks.transfer --steps 300 --part 1/2 &
-    python -m benchmarks.transfer --steps 300 --report-only         # the tables from the run records
+    nice python -m benchmarks.transfer --part 0/2 &     # two processes, one thread each
+    nice python -m benchmarks.transfer --part 1/2 &
+    python -m benchmarks.transfer --report-only         # the tables from the run records
 
 Steps (public zoo APIs only):
 
@@ -108,10 +108,13 @@ def convert_command(root: Path, out: Path, split_scenarios: dict[str, list[str]]
 
 # ---------------------------------------------------------------------------------------------- the jobs
 def jobs(opts: argparse.Namespace) -> list[tuple[int, str]]:
-    """Every ``(fold, predictor)`` of the benchmark: per fold the untrained rows, scratch and one fine-tuning run
-    per learning rate."""
-    names = [*ZOO_PREDICTORS, "scratch", *(finetune_name(lr) for lr in opts.finetune_lrs)]
-    return [(k, name) for k in opts.folds for name in names]
+    """Every ``(fold, predictor)`` of the benchmark: the untrained rows of every fold, then per fold scratch and
+    fine-tuning at the first of ``--finetune-lrs``, then the other rates fold by fold (so that a budget cut short
+    leaves whole folds of the first pair; with ``--part`` the pair runs side by side)."""
+    untrained = [(k, name) for k in opts.folds for name in ZOO_PREDICTORS]
+    first = [(k, name) for k in opts.folds for name in ("scratch", finetune_name(opts.finetune_lrs[0]))]
+    rest = [(k, finetune_name(lr)) for lr in opts.finetune_lrs[1:] for k in opts.folds]
+    return untrained + first + rest
 
 
 def finetune_name(lr: float) -> str:
@@ -393,10 +396,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--work-dir", type=Path, default=Path("/work/exp/transfer/work"), help="checkpoints and logs")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "transfer")
     p.add_argument("--folds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--steps", type=int, default=300, help="generator steps of every trained row")
-    p.add_argument("--val-every", type=int, default=50, help="generator steps between validations")
+    p.add_argument("--steps", type=int, default=200, help="generator steps of every trained row")
+    p.add_argument("--val-every", type=int, default=40, help="generator steps between validations")
     p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate from scratch (the synthetic checkpoint's)")
-    p.add_argument("--finetune-lrs", type=float, nargs="+", default=[5e-4, 1e-4],
+    p.add_argument("--finetune-lrs", type=float, nargs="+", default=[1e-4, 2e-5],
                    help="fine-tuning learning rates tried; the fold's val scenario picks one")
     p.add_argument("--betas", type=float, nargs=2, default=(0.5, 0.9))
     p.add_argument("--batch-size", type=int, default=32)

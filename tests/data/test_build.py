@@ -444,3 +444,38 @@ def write_dataset_skip_bad(out: Path) -> dict:
     wc = WriteConfig(sample=cfg.sample_config(), scenes_per_shard=cfg.scenes_per_shard,
                      time_stride=cfg.time_stride, skip_bad=True)
     return write_dataset(out, refs, SyntheticSceneLoader(cfg.seed, cfg.world), wc, {"kind": "test"})
+
+
+def test_av2_list_split_names_the_scenarios_of_each_split(av2_sample: Path, tmp_path: Path) -> None:
+    """``--split list`` (through the command line): every split holds exactly the scenarios it names (ids or
+    their first characters), a scenario named nowhere is not converted, and the manifest records the lists."""
+    from scgan_zoo.cli import main
+
+    ids = sorted(p.name for p in av2_sample.iterdir() if p.is_dir())
+    out = tmp_path / "listed"
+    main(["data", "av2", "--root", str(av2_sample), "--out", str(out), "--split", "list", "--split_scenarios",
+          json.dumps({"train": [ids[2][:8]], "test": [ids[0]]}), "--scenes_per_shard", "1", "--time_stride", "20",
+          *[f"--{k}={json.dumps(list(v)) if isinstance(v, tuple) else v}" for k, v in TINY_GEOMETRY.items()]])
+    m = read_manifest(out)
+    assert set(m["splits"]) == {"train", "test"} and m["source"]["scenarios"] == 2
+    assert m["source"]["split_scenarios"] == {"train": [ids[2]], "test": [ids[0]]}
+    for split, want in (("train", ids[2]), ("test", ids[0])):
+        samples = read_split(out, split)
+        assert samples and {s["meta"]["scene_id"] for s in samples} == {want}
+        assert m["splits"][split]["samples"] == len(samples)
+
+
+def test_av2_list_split_refuses_bad_names(tmp_path: Path) -> None:
+    from scgan_zoo.data.build import listed_splits
+
+    paths = [tmp_path / i / f"scenario_{i}.parquet" for i in ("aa11", "aa22", "bb33")]
+    assert listed_splits(tmp_path, paths, {"val": ["bb"], "train": ["aa2", "aa11"]}) == {
+        "val": [paths[2]], "train": [paths[1], paths[0]]}
+    for bad, match in (({"train": ["aa"]}, r"split_scenarios\.train: 'aa' matches 2 scenarios \(aa11, aa22\)"),
+                       ({"test": ["cc"]}, r"split_scenarios\.test: 'cc' matches no scenario"),
+                       ({"test": [""]}, "matches no scenario"),
+                       ({"train": ["aa11"], "val": ["aa1"]}, "scenario aa11 is named in both train and val"),
+                       ({"holdout": ["bb"]}, "split 'holdout' is none of"),
+                       ({}, "needs the scenario ids of each split"), (None, "needs the scenario ids")):
+        with pytest.raises(ValueError, match=match):
+            listed_splits(tmp_path, paths, bad)
