@@ -296,7 +296,7 @@ def collect(records: list[dict[str, Any]], finetune_lrs: list[float], select_met
     by_fold: dict[int, dict[str, dict[str, Any]]] = {}
     for r in records:
         by_fold.setdefault(r["fold"], {})[r["predictor"]] = r
-    out: dict[str, Any] = {"folds": {}, "mean": {}}
+    out: dict[str, Any] = {"folds": {}, "mean": {}, "select_metric": select_metric}
     for fold in sorted(by_fold):
         rows = by_fold[fold]
         trials = {n: rows[n] for n in (finetune_name(lr) for lr in finetune_lrs) if n in rows}
@@ -311,7 +311,9 @@ def collect(records: list[dict[str, Any]], finetune_lrs: list[float], select_met
     complete = [f for f, v in out["folds"].items() if all(n in v["rows"] for n in names)]
     keys = [k for k, _ in PAPER_COLUMNS + BOARD_COLUMNS + SPEED_COLUMNS]
     for n in names if complete else []:
-        out["mean"][n] = {k: _mean([out["folds"][f]["rows"][n]["metrics"].get(k) for f in complete]) for k in keys}
+        rows = [out["folds"][f]["rows"][n] for f in complete]
+        out["mean"][n] = {**{k: _mean([r["metrics"].get(k) for r in rows]) for k in keys},
+                          f"val_{select_metric}": _mean([r["val_metrics"].get(select_metric) for r in rows])}
     out["mean_over_folds"] = complete
     return out
 
@@ -333,9 +335,13 @@ def _cell(metrics: dict[str, Any], key: str) -> str:
 
 
 def table(results: dict[str, Any]) -> str:
+    """Markdown: per fold its test scenario's rows, then the mean over the complete folds; the last column is the
+    validation metric that picked the checkpoints (and the fine-tuning rate); then the verdict when there is one."""
     cols = PAPER_COLUMNS + BOARD_COLUMNS + SPEED_COLUMNS
-    head = "| predictor | " + " | ".join(label.replace("MR@6", "MR@6 (%)") for _, label in cols) + " |"
-    sep = "|---|" + "---:|" * len(cols)
+    sel = results["select_metric"]
+    head = ("| predictor | " + " | ".join(label.replace("MR@6", "MR@6 (%)") for _, label in cols)
+            + f" | val {sel} |")
+    sep = "|---|" + "---:|" * (len(cols) + 1)
     parts = []
     for fold, v in results["folds"].items():
         s = v["splits"]
@@ -344,41 +350,51 @@ def table(results: dict[str, Any]) -> str:
         lines = [head, sep]
         for n, r in v["rows"].items():
             label = LABELS[n] + (f" (lr {r['learning_rate']:g})" if n == "finetune" else "")
-            lines.append(f"| {label} | " + " | ".join(_cell(r["metrics"], k) for k, _ in cols) + " |")
+            lines.append(f"| {label} | " + " | ".join(_cell(r["metrics"], k) for k, _ in cols)
+                         + f" | {_cell(r['val_metrics'], sel)} |")
         parts.append("\n".join(lines) + "\n")
     if results["mean"]:
-        lines = [head, sep] + [f"| {LABELS[n]} | " + " | ".join(_cell(m, k) for k, _ in cols) + " |"
-                               for n, m in results["mean"].items()]
+        lines = [head, sep] + [f"| {LABELS[n]} | " + " | ".join(_cell(m, k) for k, _ in cols)
+                               + f" | {_cell(m, 'val_' + sel)} |" for n, m in results["mean"].items()]
         parts.append(f"**Mean over folds {results['mean_over_folds']}** (the test scenario of each)\n")
         parts.append("\n".join(lines) + "\n")
-    return "\n".join(parts)
+    for where, v in results.get("verdict", {}).items():
+        beats = ", ".join(f"{k} {'yes' if ok else 'no'}" for k, ok in v["beats_cv"].items())
+        parts.append(f"- {where}: best trained row on validation `{v['best']}`; against constant velocity: {beats}; "
+                     f"fine-tuning beats scratch on min@6 ADE: {'yes' if v['finetune_beats_scratch_min_ade_6'] else 'no'}, "
+                     f"beats `{PRETRAINED}` alone: {'yes' if v['finetune_beats_zoo_min_ade_6'] else 'no'}")
+    return "\n".join(parts) + "\n"
 
 
-def verdict(results: dict[str, Any]) -> dict[str, Any]:
-    """Per fold and for the mean: does the best trained row (lower test min@6 ADE of scratch / finetune) beat
-    constant velocity on min@6 ADE, min@6 FDE and l2 min@20 with an ORFP no higher; does fine-tuning beat
-    scratch and the synthetic checkpoint alone on min@6 ADE."""
-    def one(rows: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def verdict(results: dict[str, Any], select_metric: str) -> dict[str, Any]:
+    """Per fold and for the mean over folds: does the best trained row (scratch or finetune, the lower
+    validation ``select_metric``) beat constant velocity on the test scenario's min@6 ADE, min@6 FDE and l2
+    min@20 with an ORFP no higher; does fine-tuning beat scratch and the synthetic checkpoint alone on min@6
+    ADE."""
+    def one(rows: dict[str, dict[str, Any]], val: dict[str, float]) -> dict[str, Any]:
         cv, ft, sc, zoo = rows["constant_velocity"], rows["finetune"], rows["scratch"], rows["zoo_scgan_l2"]
-        best = "finetune" if ft["min_ade_6"] <= sc["min_ade_6"] else "scratch"
+        best = "finetune" if val["finetune"] <= val["scratch"] else "scratch"
         b = rows[best]
-        return {"best": best,
+        return {"best": best, f"val_{select_metric}": {n: val[n] for n in ("scratch", "finetune")},
                 "beats_cv": {k: b[k] < cv[k] for k in ("min_ade_6", "min_fde_6", "l2_min20_avg")}
                 | {"orfp_mean3_avg_not_higher": b["orfp_mean3_avg"] <= cv["orfp_mean3_avg"]},
                 "finetune_beats_scratch_min_ade_6": ft["min_ade_6"] < sc["min_ade_6"],
                 "finetune_beats_zoo_min_ade_6": ft["min_ade_6"] < zoo["min_ade_6"]}
     names = (*ZOO_PREDICTORS, "scratch", "finetune")
-    out = {f"fold{f}": one({n: v["rows"][n]["metrics"] for n in names})
-           for f, v in results["folds"].items() if all(n in v["rows"] for n in names)}
+    out = {}
+    for f, v in results["folds"].items():
+        if all(n in v["rows"] for n in names):
+            out[f"fold{f}"] = one({n: v["rows"][n]["metrics"] for n in names},
+                                  {n: v["rows"][n]["val_metrics"][select_metric] for n in ("scratch", "finetune")})
     if results["mean"]:
-        out["mean"] = one(results["mean"])
+        out["mean"] = one(results["mean"], {n: results["mean"][n][f"val_{select_metric}"] for n in ("scratch", "finetune")})
     return out
 
 
 def report(opts: argparse.Namespace) -> dict[str, Any]:
     records = [json.loads(p.read_text()) for p in sorted((opts.out / "runs").glob("fold*.json"))]
     results = collect(records, opts.finetune_lrs, opts.select_metric)
-    results["verdict"] = verdict(results)
+    results["verdict"] = verdict(results, opts.select_metric)
     results.update(what="the Argoverse 2 sample's scenarios rotated as folds: constant velocity, the synthetic "
                         "checkpoints alone, SC-GAN-l2 from scratch and fine-tuned from the synthetic checkpoint",
                    pretrained=PRETRAINED, steps=opts.steps, seed=opts.seed, finetune_lrs=opts.finetune_lrs,

@@ -136,20 +136,27 @@ def test_collect_picks_the_finetuning_rate_on_validation_and_averages_complete_f
     assert res["mean"]["constant_velocity"]["orfp_mean3_avg"] == pytest.approx(5.0)
     assert res["mean"]["finetune"]["orfp_mean3_avg"] == pytest.approx((6.0 + 4.5) / 2)
 
-    verdict = transfer.verdict(res)
+    verdict = transfer.verdict(res, "l2_min20_avg")
     assert set(verdict) == {"fold0", "fold1", "mean"}
     assert verdict["fold0"]["best"] == "finetune" and verdict["fold0"]["beats_cv"] == {
         "min_ade_6": True, "min_fde_6": True, "l2_min20_avg": True, "orfp_mean3_avg_not_higher": False}
     assert verdict["fold1"]["beats_cv"]["min_ade_6"] is False  # 1.7 against constant velocity's 1.0
     assert verdict["fold1"]["finetune_beats_scratch_min_ade_6"] and not verdict["fold1"]["finetune_beats_zoo_min_ade_6"]
+    # the best trained row is chosen on validation: scratch where its val is lower, whatever its test says
+    res["folds"][1]["rows"]["scratch"]["val_metrics"]["l2_min20_avg"] = 0.5
+    assert transfer.verdict(res, "l2_min20_avg")["fold1"]["best"] == "scratch"
+    assert res["mean"]["scratch"]["val_l2_min20_avg"] == pytest.approx(2.5)
 
+    res["verdict"] = transfer.verdict(res, "l2_min20_avg")
     text = transfer.table(res)
+    assert "- fold1: best trained row on validation `scratch`; against constant velocity: min_ade_6 no" in text
     assert text.count("**Fold ") == 3 and "**Mean over folds [0, 1]**" in text
     lines = [ln for ln in text.splitlines() if ln.startswith("| ")]
     assert len(lines) == 4 + 5 + 5 + 1 + 5  # a header per block; 5 rows in folds 0 and 1, 1 in fold 2, 5 mean rows
     fine = next(ln for ln in lines if ln.startswith("| SC-GAN-l2 fine-tuned") and "(lr 0.0001)" in ln)
     cells = [c.strip() for c in fine.strip("|").split("|")]
     assert cells[3] == "1.400" and cells[5] == "6.00" and cells[8] == "50.0"  # min@20, ORFP, miss rate in %
+    assert cells[-1] == "1.100"  # the validation metric that picked it
 
 
 def test_mean_is_none_where_a_fold_lacks_a_value() -> None:
