@@ -412,8 +412,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--work-dir", type=Path, default=Path("/work/exp/transfer/work"), help="checkpoints and logs")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "transfer")
     p.add_argument("--folds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--steps", type=int, default=200, help="generator steps of every trained row")
-    p.add_argument("--val-every", type=int, default=40, help="generator steps between validations")
+    p.add_argument("--steps", type=int, default=100, help="generator steps of every trained row")
+    p.add_argument("--val-every", type=int, default=20, help="generator steps between validations")
     p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate from scratch (the synthetic checkpoint's)")
     p.add_argument("--finetune-lrs", type=float, nargs="+", default=[1e-4, 2e-5],
                    help="fine-tuning learning rates tried; the fold's val scenario picks one")
