@@ -275,8 +275,9 @@ def run_job(fold: int, name: str, opts: argparse.Namespace) -> dict[str, Any]:
     return record
 
 
-def validation_curve(csv_path: Path, metric: str) -> list[dict[str, float]]:
-    """``[{step, <metric>, min_ade_6, orfp_mean3_avg}]`` per validation of a fit (its CSV log)."""
+def validation_curve(csv_path: Path, metric: str, n_critic: int = 3) -> list[dict[str, float]]:
+    """``[{generator_steps, <metric>, min_ade_6, min_fde_6, orfp_mean3_avg}]`` per validation of a fit, from its CSV
+    log (whose ``step`` counts training batches: ``n_critic`` per generator step, the config's)."""
     import csv
 
     keep = (metric, "min_ade_6", "min_fde_6", "orfp_mean3_avg")
@@ -284,7 +285,8 @@ def validation_curve(csv_path: Path, metric: str) -> list[dict[str, float]]:
     with open(csv_path, newline="") as fh:
         for row in csv.DictReader(fh):
             if row.get(f"val/{metric}"):
-                out.append({"step": int(float(row["step"])), **{k: float(row[f"val/{k}"]) for k in keep if row.get(f"val/{k}")}})
+                out.append({"generator_steps": (int(float(row["step"])) + 1) // n_critic,
+                            **{k: float(row[f"val/{k}"]) for k in keep if row.get(f"val/{k}")}})
     return out
 
 

@@ -162,3 +162,12 @@ def test_collect_picks_the_finetuning_rate_on_validation_and_averages_complete_f
 def test_mean_is_none_where_a_fold_lacks_a_value() -> None:
     assert transfer._mean([1.0, None]) is None and transfer._mean([1.0, 2.0]) == 1.5
     assert math.isclose(transfer._mean([0.1, 0.2, 0.3]), 0.2)
+
+
+def test_validation_curve_counts_generator_steps(tmp_path: Path) -> None:
+    log = tmp_path / "m.csv"
+    log.write_text("epoch,step,train/critic_loss,val/l2_min20_avg,val/min_ade_6,val/orfp_mean3_avg\n"
+                   "0,29,0.5,,,\n0,59,,1.5,1.6,4.0\n1,119,,1.25,1.3,3.0\n")
+    assert transfer.validation_curve(log, "l2_min20_avg") == [
+        {"generator_steps": 20, "l2_min20_avg": 1.5, "min_ade_6": 1.6, "orfp_mean3_avg": 4.0},
+        {"generator_steps": 40, "l2_min20_avg": 1.25, "min_ade_6": 1.3, "orfp_mean3_avg": 3.0}]
