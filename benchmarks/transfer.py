@@ -1,9 +1,9 @@
 """Pretrain on the synthetic world, fine-tune on real roads (issue 27, item 3): the Argoverse 2 sample's three
 scenarios rotated through train / val / test, four predictors per fold on its test scenario.
 
-    nice python -m benchmarks.transfer --part 0/2 &     # two processes, one thread each
-    nice python -m benchmarks.transfer --part 1/2 &
-    python -m benchmarks.transfer --report-only         # the tables from the run records
+    nice python -m benchmarks.transfer --part 0/2 --data-dir D --work-dir W &    # two processes, one thread each
+    nice python -m benchmarks.transfer --part 1/2 --data-dir D --work-dir W &
+    python -m benchmarks.transfer --report-only                                 # the tables from the run records
 
 Steps (public zoo APIs only):
 
@@ -38,6 +38,7 @@ import argparse
 import json
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -410,8 +411,10 @@ def report(opts: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--av2-root", type=Path, default=DEFAULT_AV2, help="the shared Argoverse 2 sample")
-    p.add_argument("--data-dir", type=Path, default=Path("/work/exp/transfer/data"), help="the folds' datasets")
-    p.add_argument("--work-dir", type=Path, default=Path("/work/exp/transfer/work"), help="checkpoints and logs")
+    p.add_argument("--data-dir", type=Path, default=Path(tempfile.gettempdir()) / "scgan_zoo_transfer" / "data",
+                   help="the folds' datasets")
+    p.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "scgan_zoo_transfer" / "work",
+                   help="checkpoints (each fit's best.ckpt) and logs")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "transfer")
     p.add_argument("--folds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--steps", type=int, default=100, help="generator steps of every trained row")
