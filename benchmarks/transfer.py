@@ -70,6 +70,7 @@ ZOO_PREDICTORS = {"constant_velocity": None, "zoo_scgan_l2": PRETRAINED, "zoo_sc
 """Untrained rows: the zoo's constant velocity and the synthetic checkpoints alone."""
 SLOW = 2.0  # m/s at t_c: world_gap's slow targets
 MODEL_CONFIG = "configs/models/scgan_l2.yaml"
+CV_CONFIG = "configs/models/constant_velocity.yaml"
 DATA_CONFIG = "configs/data/av2.yaml"
 PAPER_COLUMNS = [("l2_mean3_avg", "l2 mean@3 avg (m)"), ("l2_min3_avg", "l2 min@3 avg (m)"),
                  ("l2_min20_avg", "l2 min@20 avg (m)"), ("ord_mean3_avg", "ORD mean@3 avg (m)"),
@@ -122,8 +123,10 @@ def finetune_name(lr: float) -> str:
     return f"finetune_lr{lr:g}"
 
 
-def common_args(opts: argparse.Namespace, data_root: Path, work: Path) -> list[str]:
-    return ["--config", MODEL_CONFIG, "--config", DATA_CONFIG, "--seed_everything", str(opts.seed),
+def common_args(opts: argparse.Namespace, data_root: Path, work: Path, model_config: str = MODEL_CONFIG) -> list[str]:
+    """The CLI arguments every fit and evaluation shares: ``model_config`` and the Argoverse 2 data config, seed,
+    one CPU device, the fold's data."""
+    return ["--config", model_config, "--config", DATA_CONFIG, "--seed_everything", str(opts.seed),
             "--trainer.accelerator", "cpu", "--trainer.devices", "1", "--trainer.strategy", "auto",
             "--trainer.enable_progress_bar", "false", "--trainer.enable_model_summary", "false",
             "--trainer.default_root_dir", str(work), "--data.root", str(data_root), "--data.num_workers", "0",
@@ -164,11 +167,10 @@ def fit_args(opts: argparse.Namespace, data_root: Path, work: Path, lr: float, i
 def eval_args(opts: argparse.Namespace, data_root: Path, work: Path, init_from: str | None) -> list[str]:
     """The CLI of an evaluated predictor: constant velocity (``init_from`` None) or SC-GAN-l2's config with the
     weights (and model section) of ``init_from``, a zoo name or a checkpoint file."""
-    args = common_args(opts, data_root, work) + ["--trainer.logger", "false", "--trainer.callbacks", "[]"]
     if init_from is None:
-        args[1] = "configs/models/constant_velocity.yaml"
-        return args
-    return args + ["--model.init_args.init_from", init_from]
+        return common_args(opts, data_root, work, CV_CONFIG) + ["--trainer.logger", "false", "--trainer.callbacks", "[]"]
+    return common_args(opts, data_root, work) + ["--trainer.logger", "false", "--trainer.callbacks", "[]",
+                                                 "--model.init_args.init_from", init_from]
 
 
 class SpeedClassOffRoad(Metric):

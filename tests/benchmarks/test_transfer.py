@@ -171,3 +171,11 @@ def test_validation_curve_counts_generator_steps(tmp_path: Path) -> None:
     assert transfer.validation_curve(log, "l2_min20_avg") == [
         {"generator_steps": 20, "l2_min20_avg": 1.5, "min_ade_6": 1.6, "orfp_mean3_avg": 4.0},
         {"generator_steps": 40, "l2_min20_avg": 1.25, "min_ade_6": 1.3, "orfp_mean3_avg": 3.0}]
+
+
+def test_eval_args_name_the_predictor(tmp_path: Path) -> None:
+    cv = transfer.eval_args(_opts(), tmp_path, tmp_path / "w", None)
+    assert cv[:2] == ["--config", transfer.CV_CONFIG] and "--model.init_args.init_from" not in cv
+    gan = transfer.eval_args(_opts(), tmp_path, tmp_path / "w", "x/best.ckpt")
+    assert gan[:2] == ["--config", transfer.MODEL_CONFIG] and gan[-2:] == ["--model.init_args.init_from", "x/best.ckpt"]
+    assert cv[cv.index("--data.root") + 1] == gan[gan.index("--data.root") + 1] == str(tmp_path)
