@@ -362,6 +362,37 @@ register_pretrained(_synthetic_2000steps(
 ))
 
 
+register_pretrained(PretrainedCfg(
+    name="scgan.l2_av2_sample_finetuned",
+    sha256="3a46f998d4187d4aaee758d48d2fa915f6b81167fb969dee17a5c9c9db4a6dec",
+    task="scgan_zoo.tasks.TrajectoryGAN",
+    trained_on="scgan.l2_synthetic_2000steps fine-tuned on real Argoverse 2 data: scenario 0a1e6f0a of the shared "
+               "three-scenario sample (268 samples; Argoverse 2 is CC BY-NC-SA 4.0, so are weights trained on it), "
+               "selected on scenario 7fab2350; 64 x 64 raster at 1 m/px, origin (10, 32); the paper's time layout "
+               "(0.4 s of history at 10 Hz, 8 points at 2 Hz to 4 s); 2-core CPU, one thread",
+    config="benchmarks/transfer.py fold 0 (its run record: benchmarks/results/transfer/runs/fold0.finetune_lr2e-05.json): "
+           "configs/models/scgan_l2.yaml + configs/data/av2.yaml, --model.init_args.init_from "
+           "scgan.l2_synthetic_2000steps, Adam 2e-5 / 2e-5 (betas 0.5 / 0.9), 100 generator steps, the best "
+           "validation l2 min@20 at step 20",
+    generator_steps=2020,
+    # test scenario adcf7d18 (698 samples), 20 samples per actor, measured with this file (`python -m scgan_zoo test
+    # ... --model.init_args.init_from scgan.l2_av2_sample_finetuned --model.init_args.leaderboard true`, the
+    # transfer benchmark's fold-0 data); constant velocity there: l2 min@20 2.558, ORFP 8.74 %, min@6 2.558 / 6.021
+    metrics={
+        "l2_mean3_avg": 2.094, "l2_mean3_final": 5.349, "ord_mean3_avg": 1.089, "ord_mean3_final": 2.273,
+        "orfp_mean3_avg": 7.48, "orfp_mean3_final": 22.47, "l2_min3_avg": 1.779, "l2_min3_final": 4.551,
+        "l2_min20_avg": 1.481, "l2_min20_final": 3.742, "spread20_final": 0.955, "min_ade_6": 1.537,
+        "min_fde_6": 3.847, "miss_rate_6": 0.649, "brier_min_fde_6": 4.625,
+    },
+    notes="The zoo's Argoverse 2 checkpoint (benchmarks/README.md, 'Pretrain on the synthetic world, fine-tune on "
+          "real roads'). On its held-out scenario it beats constant velocity on min@6 ADE / FDE and l2 min@20 at a "
+          "lower ORFP; over the three folds of the sample the fine-tuned models' ORFP (5.7 %) is above constant "
+          "velocity's (4.9 %), all of the excess on slow targets (< 2 m/s). Seen: one real scenario of vehicles, "
+          "buses and the other actors as neighbours; expects the zoo's CPU geometry, not the paper's. "
+          + _NOT_IN_PAPER,
+))
+
+
 @register_model(tiny=SCGAN_TINY)
 def scgan_1channel(**kwargs: Any) -> SCGAN:
     """SC-GAN ablation: the T occupancy grids max-aggregated into one channel."""
