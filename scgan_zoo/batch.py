@@ -336,16 +336,26 @@ class Batch:
 
     def window_index(self, by: str) -> Tensor:
         """``[B]`` int64: the index of each sample's ``meta["window"]`` among the batch's windows, numbered
-        0, 1, ... in order of first appearance (the samples of one window share it). ``ValueError`` naming
-        ``by`` when a sample has no window (only windowed data, e.g. ``data ethucy``, names them)."""
+        0, 1, ... in order of first appearance (the samples of one window share it). A window whose samples occur
+        twice in the batch (the training stream's shuffle buffer mixes one pass over the data with the next) is two
+        windows: the ``n``-th sample of an actor (``meta["actor_id"]``) of a window belongs to its ``n``-th copy.
+        ``ValueError`` naming ``by`` when a sample has no window (only windowed data, e.g. ``data ethucy``, names
+        them)."""
         missing = [i for i, m in enumerate(self.meta) if "window" not in m]
         if missing or not self.meta:
             raise ValueError(f'{by}: needs Batch.meta["window"] (windowed data such as `data ethucy`), which '
                              f"samples {missing[:5] or 'all'} lack")
-        ids: dict[str, int] = {}
+        ids: dict[tuple[str, int], int] = {}
+        seen: dict[tuple[str, str], int] = {}
+        keys = []
+        for m in self.meta:
+            window, copy = str(m["window"]), 0
+            if "actor_id" in m:
+                copy = seen.get((window, str(m["actor_id"])), 0)
+                seen[(window, str(m["actor_id"]))] = copy + 1
+            keys.append(ids.setdefault((window, copy), len(ids)))
         device = next((t.device for t in (self.history, self.future) if t is not None), torch.device("cpu"))
-        return torch.tensor([ids.setdefault(str(m["window"]), len(ids)) for m in self.meta], dtype=torch.int64,
-                            device=device)
+        return torch.tensor(keys, dtype=torch.int64, device=device)
 
     def actor_frames(self, by: str) -> tuple[Tensor, Tensor]:
         """Each sample's actor frame in the world, from ``meta``: ``origin [B, 2]`` (m) and ``heading [B]`` (rad),

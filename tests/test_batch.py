@@ -218,3 +218,19 @@ def test_made_once_checked_once_moving_and_slicing_check_nothing_again(monkeypat
     assert moved.drivable.wkb == [batch.drivable.wkb[2], batch.drivable.wkb[1]] and len(moved.meta) == 2
     dataclasses.replace(moved, raster=moved.raster.clone())  # a changed batch is checked again
     assert calls == ["Batch"]
+
+
+def test_window_index_numbers_windows_and_splits_a_window_that_occurs_twice() -> None:
+    """A window's samples share an index; a window whose samples occur twice (a training stream ending one pass
+    and starting the next in one batch) is two windows; without actor ids a window stays one."""
+    d = random_batch_dict(7)
+    ids = [("a", "1"), ("a", "2"), ("b", "7"), ("a", "1"), ("a", "2"), ("c", "1"), ("b", "7")]
+    for m, (w, actor) in zip(d["meta"], ids, strict=True):
+        m.update(window=w, actor_id=actor)
+    assert Batch.from_dict(d).window_index(by="test").tolist() == [0, 0, 1, 2, 2, 3, 4]
+    for m in d["meta"]:
+        del m["actor_id"]
+    assert Batch.from_dict(d).window_index(by="test").tolist() == [0, 0, 1, 0, 0, 2, 1]
+    d["meta"][3].pop("window")
+    with pytest.raises(ValueError, match=r'test: needs Batch.meta\["window"\].*\[3\]'):
+        Batch.from_dict(d).window_index(by="test")
