@@ -96,8 +96,9 @@ def check_input_frame(owner: str, input_frame: str) -> None:
 
 
 def rotate(xy: Tensor, angle: Tensor) -> Tensor:
-    """``xy [B, ..., 2]`` rotated counter-clockwise by ``angle [B]`` (rad) about the origin."""
-    shape = (angle.shape[0],) + (1,) * (xy.dim() - 2)
+    """``xy [*L, ..., 2]`` rotated counter-clockwise by ``angle [*L]`` (rad, one per leading index, e.g. ``[B]``)
+    about the origin."""
+    shape = tuple(angle.shape) + (1,) * (xy.dim() - 1 - angle.dim())
     c, s = torch.cos(angle).view(shape).to(xy), torch.sin(angle).view(shape).to(xy)
     x, y = xy[..., 0], xy[..., 1]
     return torch.stack((c * x - s * y, s * x + c * y), dim=-1)

@@ -314,9 +314,8 @@ class SocialLSTM(nn.Module):
         shift = (origin[idx] - origin[idx[:, :1]])[:, :, None]  # [W, width, 1, 2]: to the window's first sample
         h_valid = batch.history_valid[idx] & present[..., None]
         f_valid = fut_valid[idx] & present[..., None]
-        pos = torch.where(h_valid[..., None], rotate(hist[idx].flatten(0, 1), heading[idx].flatten()).view(
-            *idx.shape, -1, 2) + shift, torch.zeros_like(shift))
-        gt = rotate(fut[idx].flatten(0, 1).to(hist), heading[idx].flatten()).view(*idx.shape, -1, 2) + shift
+        pos = torch.where(h_valid[..., None], rotate(hist[idx], heading[idx]) + shift, torch.zeros_like(shift))
+        gt = rotate(fut[idx].to(hist), heading[idx]) + shift
         h, c = self._encode(pos, h_valid)
         _, nll = self._decode(h, c, pos[:, :, -1], present, "mean", gt, f_valid)
         weight = f_valid.to(nll.dtype)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from scgan_zoo.models.social_agents import agent_tracks, history_times, masked_velocities
+from scgan_zoo.models.social_agents import agent_tracks, history_times, masked_velocities, rotate
 from tests.conftest import random_batch
 
 
@@ -29,3 +29,15 @@ def test_masked_velocities_bridge_gaps():
 
 def test_history_times_end_at_zero_spaced_by_dt():
     torch.testing.assert_close(history_times(4, 0.4), torch.tensor([-1.2, -0.8, -0.4, 0.0]))
+
+
+def test_rotate_takes_one_angle_per_leading_index():
+    """``angle [B]`` or ``[B, A]``: each point turned counter-clockwise by its own row's angle (hand values)."""
+    xy = torch.tensor([[[1.0, 0.0], [0.0, 2.0]], [[3.0, 1.0], [1.0, 1.0]]])  # [2, 2, 2]
+    half_pi = torch.tensor(torch.pi / 2)
+    by_row = rotate(xy, torch.stack((half_pi, -half_pi)))
+    torch.testing.assert_close(by_row, torch.tensor([[[0.0, 1.0], [-2.0, 0.0]], [[1.0, -3.0], [1.0, -1.0]]]),
+                               atol=1e-6, rtol=0)
+    by_point = rotate(xy, torch.tensor([[0.0, torch.pi], [torch.pi / 2, 0.0]]))
+    torch.testing.assert_close(by_point, torch.tensor([[[1.0, 0.0], [0.0, -2.0]], [[-1.0, 3.0], [1.0, 1.0]]]),
+                               atol=1e-6, rtol=0)
