@@ -220,8 +220,11 @@ def test_lane_paths_walk_the_graph_and_respect_turn_only_lanes(worlds):
         for i in _vehicle_rows(w.scene):
             path = w.lane_paths[tr.ids[i]]
             assert path, tr.ids[i]
+            changes = 0  # a lane change (``lane_change_probability``) steps once to a same-direction neighbour
             for a, b in zip(path, path[1:], strict=False):
-                assert b in lanes[a].successors
+                changes += b not in lanes[a].successors
+                assert b in lanes[a].successors or b in (lanes[a].left_neighbor, lanes[a].right_neighbor)
+            assert changes <= 1
             connectors = [lid for lid in path if lanes[lid].is_intersection]
             assert len(connectors) <= 1
             if not connectors:
@@ -301,8 +304,9 @@ def test_red_lights_hold_their_arms_until_green_and_queue_the_traffic():
     from scgan_zoo.sources.synthetic.world import simulated_traffic
 
     on = SyntheticWorldConfig(red_light_probability=1.0, red_until=(9.0, 9.0))
+    off = replace(on, red_light_probability=0.0)
     for seed in range(4):  # drawn after the rest of the layout: the same roads and lane graph with it or without
-        off_layout = build_layout(np.random.default_rng(seed), SyntheticWorldConfig())
+        off_layout = build_layout(np.random.default_rng(seed), off)
         on_layout = build_layout(np.random.default_rng(seed), on)
         assert off_layout.red_until == {} and on_layout.red_until == {k: 9.0 for k in on_layout.arms}
         assert off_layout.lanes.keys() == on_layout.lanes.keys()
@@ -313,7 +317,7 @@ def test_red_lights_hold_their_arms_until_green_and_queue_the_traffic():
     held = went = 0
     slow, queued = {"on": 0, "off": 0}, {"on": 0, "off": 0}
     for seed in range(10):
-        for name, cfg in (("on", on), ("off", SyntheticWorldConfig())):
+        for name, cfg in (("on", on), ("off", off)):
             _, _, agents, sim = simulated_traffic(seed, replace(cfg, num_steps=160))
             t = green - 5  # just before green
             for i, ag in enumerate(agents):

@@ -6,6 +6,7 @@ and the oracle draws its choices."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from dataclasses import replace
 
 import numpy as np
@@ -22,6 +23,7 @@ from scgan_zoo.sources.synthetic import (
     LEFT,
     RIGHT,
     STRAIGHT,
+    WORLD_V2_OPTIONS,
     WORLD_VERSION,
     OracleConfig,
     SyntheticOracle,
@@ -61,9 +63,10 @@ def yielding():
 
 
 # ------------------------------------------------------------------------------------------ defaults
-# Seeds 0-3 at the default config, world version 2 (main at 3d09e7b, before these options existed): actors, valid
-# states and the sums of the valid states' columns. An option at its default draws nothing, so these stay.
-_FINGERPRINTS = {2: {
+# Seeds 0-3, actors, valid states and the sums of the valid states' columns. Version 2 at its default config (main
+# at 3d09e7b, before these options existed), reached since version 3 by `WORLD_V2_OPTIONS` (an option off draws
+# nothing); version 3 at its defaults, so that a change of the default world cannot go unnoticed.
+_V2 = {
     0: (19, 1995, [-190692.30764642693, -1005368.265683812, 10046.446463099162, -8.289497292911596,
                    -215.63778708595322, -8.201018856629231]),
     1: (26, 2795, [482967.77468249906, -856602.3796678496, 16287.89644678182, -1160.6501766997526,
@@ -72,16 +75,42 @@ _FINGERPRINTS = {2: {
                    258.4370754889634, -61.14132490523488]),
     3: (25, 2701, [-532991.2050055931, -434688.24183347623, 11451.226534688343, -652.796993644142,
                    2427.0743244663304, 16.029303235378283]),
+}
+_FINGERPRINTS = {3: {
+    0: (24, 2559, [1143834.212361868, -870214.0918881078, 9364.387468434217, -340.31118628366573,
+                   838.6242869982051, -27.968292887549552]),
+    1: (27, 2718, [771178.8690404042, 476917.51074275986, 18070.900732500257, -802.9709149814279,
+                   -1305.161057186115, -27.93468279969194]),
+    2: (15, 1510, [315813.05079266365, 74201.52071057876, 9351.819944312532, -406.44430238947854,
+                   -290.2721616163718, -35.396137398091646]),
+    3: (23, 2451, [123740.30227797663, 247760.44237688286, 11010.815854489008, -709.217903875439,
+                   -593.3826547272859, 1.4294677454893783]),
 }}
 
 
-def test_the_options_off_leave_the_world_as_it_was():
-    if WORLD_VERSION not in _FINGERPRINTS:
-        pytest.fail(f"world version {WORLD_VERSION}: record its fingerprints of seeds 0-3 in _FINGERPRINTS")
-    for seed, (actors, valid, sums) in _FINGERPRINTS[WORLD_VERSION].items():
-        tr = generate_world(seed).scene.tracks
+def _assert_fingerprints(prints: dict, config: SyntheticWorldConfig) -> None:
+    for seed, (actors, valid, sums) in prints.items():
+        tr = generate_world(seed, config).scene.tracks
         assert (tr.num_actors, int(tr.valid.sum())) == (actors, valid)
         np.testing.assert_allclose(tr.states[tr.valid].sum(axis=0), sums, rtol=1e-9, atol=1e-6)
+
+
+def test_the_v2_options_give_the_version_2_world_bit_for_bit():
+    _assert_fingerprints(_V2, SyntheticWorldConfig(**WORLD_V2_OPTIONS))
+
+
+def test_the_default_world_is_the_recorded_one_of_its_version():
+    if WORLD_VERSION not in _FINGERPRINTS:
+        pytest.fail(f"world version {WORLD_VERSION}: record its fingerprints of seeds 0-3 in _FINGERPRINTS")
+    _assert_fingerprints(_FINGERPRINTS[WORLD_VERSION], SyntheticWorldConfig())
+
+
+def test_the_v2_config_file_holds_the_v2_options():
+    import yaml
+
+    world = yaml.safe_load((Path(__file__).resolve().parents[2] / "configs/data/synthetic_world_v2.yaml").read_text())["data"]["synthetic"]["world"]
+    assert SyntheticWorldConfig(**world) == SyntheticWorldConfig(**WORLD_V2_OPTIONS)
+    assert set(world) == set(WORLD_V2_OPTIONS)
 
 
 @pytest.mark.parametrize(

@@ -19,7 +19,7 @@ from scgan_zoo.geometry import HEADING, RasterGeometry, wrap_angle
 from scgan_zoo.metrics.functional.regions import exact_offroad_distance
 from scgan_zoo.scene import VEHICLE_TYPES
 from scgan_zoo.schema import SampleConfig
-from scgan_zoo.sources.synthetic import SyntheticWorldConfig, compliance_stats, generate_world
+from scgan_zoo.sources.synthetic import WORLD_V2_OPTIONS, SyntheticWorldConfig, compliance_stats, generate_world
 from scgan_zoo.sources.synthetic.layout import build_layout
 
 JITTER = 15.0
@@ -55,12 +55,13 @@ def _circumcurvature(p: np.ndarray) -> np.ndarray:
 def test_options_off_draw_nothing():
     # The geometry options' other knobs do not matter while the options are off: the same world, bit for bit
     # (nothing is drawn for them), and the default layout's arms are straight, at multiples of 90 degrees.
-    knobs = SyntheticWorldConfig(arm_curvature=(0.02, 0.03), arm_bend_offset=(10.0, 12.0))
+    off = SyntheticWorldConfig(**WORLD_V2_OPTIONS)
+    knobs = replace(off, arm_curvature=(0.02, 0.03), arm_bend_offset=(10.0, 12.0))
     for seed in range(3):
-        a, b = generate_world(seed), generate_world(seed, knobs)
+        a, b = generate_world(seed, off), generate_world(seed, knobs)
         assert np.array_equal(a.scene.tracks.states, b.scene.tracks.states)
         assert [p.tobytes() for p in a.scene.map.drivable_areas] == [p.tobytes() for p in b.scene.map.drivable_areas]
-        layout = build_layout(np.random.default_rng(seed), SyntheticWorldConfig())
+        layout = build_layout(np.random.default_rng(seed), off)
         for arm in layout.arms.values():
             assert arm.kappa == 0.0 and arm.start == layout.half
             nominal = arm.k * math.pi / 2
@@ -71,7 +72,7 @@ def test_options_off_draw_nothing():
 def test_the_options_keep_the_lanes_turns_and_signs_drawn_before_them(layouts):
     # Drawn last: a seed has the same lane counts, turn lanes, stop signs and crosswalks with the options on.
     for seed, on in enumerate(layouts[:10]):
-        off = build_layout(np.random.default_rng(seed), SyntheticWorldConfig())
+        off = build_layout(np.random.default_rng(seed), replace(GEOMETRY, arm_angle_jitter=0.0, curved_arm_probability=0.0))
         assert on.kind == off.kind and on.arms.keys() == off.arms.keys() and on.width == off.width
         for k, arm in on.arms.items():
             ref = off.arms[k]

@@ -52,6 +52,7 @@ from scgan_zoo.sources.synthetic.config import (
     STATIONARY,
     STRAIGHT,
     WORLD_CHANGES,
+    WORLD_V2_OPTIONS,
     WORLD_VERSION,
     SyntheticWorldConfig,
 )
@@ -65,6 +66,7 @@ __all__ = [
     "STATIONARY",
     "STRAIGHT",
     "WORLD_CHANGES",
+    "WORLD_V2_OPTIONS",
     "WORLD_VERSION",
     "OracleConfig",
     "OracleFutures",

@@ -9,8 +9,8 @@ from typing import Any
 LEFT, STRAIGHT, RIGHT, STATIONARY = "left", "straight", "right", "stationary"
 MANEUVERS = (LEFT, STRAIGHT, RIGHT)  # what a lane can allow, ordered from the leftmost lane
 
-WORLD_VERSION = 2
-"""Bumped whenever the same seed and config give another world (layout, traffic, simulation, noise or the
+WORLD_VERSION = 3
+"""Bumped whenever the same seed and default config give another world (layout, traffic, simulation, noise or the
 oracle's draws); recorded in the manifest of ``data synth``, so that a dataset of an older world is told apart
 (`scgan_zoo.data.prepare` regenerates it). `WORLD_CHANGES` says what each version changed."""
 
@@ -26,7 +26,20 @@ WORLD_CHANGES = {
     1: "the first recorded world version (datasets written before it record none)",
     2: "stop signs release the vehicles waiting at them (the wait counted only within 2 m of the stop position, "
        "where most cars, resting their minimum gap of 1.5-3 m short of it, never were)",
+    3: "defaults chosen from the gap table against the Argoverse 2 sample (benchmarks/README.md, 'The synthetic "
+       "world against real roads'): straight three times as likely as each turn, half the arms red for 2-9 s, "
+       "lane changes, left turners yielding to oncoming traffic, a fifth of the arms bent and every arm within "
+       "10 degrees of its nominal direction; the same config as version 2's gives version 2's world "
+       "(`WORLD_V2_OPTIONS`)",
 }
+
+WORLD_V2_OPTIONS: dict[str, Any] = {
+    "maneuver_weights": (1.0, 1.0, 1.0), "red_light_probability": 0.0, "lane_change_probability": 0.0,
+    "yield_to_oncoming": False, "curved_arm_probability": 0.0, "arm_curvature": (0.005, 0.02),
+    "arm_angle_jitter": 0.0,
+}
+"""The fields whose defaults world version 3 changed, at their version 2 values: ``SyntheticWorldConfig(
+**WORLD_V2_OPTIONS)`` is version 2's default world, bit for bit (``configs/data/synthetic_world_v2.yaml``)."""
 
 
 @dataclass(frozen=True)
@@ -51,12 +64,12 @@ class SyntheticWorldConfig:
     crosswalk_probability: float = 0.8
     crosswalk_width: tuple[float, float] = (3.0, 4.5)
     stop_sign_probability: float = 0.2
-    red_light_probability: float = 0.0  # per arm: a red light holds its approach until ``red_until`` (0: off)
+    red_light_probability: float = 0.5  # per arm: a red light holds its approach until ``red_until`` (0: off)
     red_until: tuple[float, float] = (2.0, 9.0)  # scene time (s) when a red arm's light turns green
     speed_limit: tuple[float, float] = (10.0, 15.0)  # per scene
     desired_speed_factor: tuple[float, float] = (0.8, 1.05)  # per vehicle, times the speed limit
     lateral_accel: tuple[float, float] = (1.5, 3.0)  # per vehicle comfort limit on curves, m/s^2
-    maneuver_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)  # left, straight, right
+    maneuver_weights: tuple[float, float, float] = (1.0, 4.0, 1.0)  # left, straight, right
     arrival_window: tuple[float, float] = (-2.0, 8.0)  # target time at the stop line, s
     position_noise: float = 0.07
     heading_noise: float = 0.01
@@ -67,24 +80,24 @@ class SyntheticWorldConfig:
     pedestrian_heading_noise: float = 0.1
     noise_correlation: float = 0.9  # AR(1) coefficient per 0.1 s step, in [0, 1)
     world_offset: float = 500.0  # intersection centre drawn in [-offset, offset]^2
-    # Road geometry (`scgan_zoo.sources.synthetic.layout`), off by default. Per arm: its direction drawn within
+    # Road geometry (`scgan_zoo.sources.synthetic.layout`; 0: off). Per arm: its direction drawn within
     # +-``arm_angle_jitter`` degrees of its nominal multiple of 90 (below `MAX_ARM_ANGLE_JITTER`: every arm stays
     # nearer its own nominal direction than its neighbours', and a straight nearer straight than a turn), the
     # arm's mouth moved out until the roads clear each other; with ``curved_arm_probability`` its road bends,
     # ``arm_bend_offset`` metres beyond the intersection box (past its crosswalk), at a constant curvature drawn
     # from ``arm_curvature`` (1/m, to the left or the right) for at most `MAX_ARM_BEND`, then runs straight on.
-    arm_angle_jitter: float = 0.0
-    curved_arm_probability: float = 0.0
-    arm_curvature: tuple[float, float] = (0.005, 0.02)  # 1/m, |curvature| of a bend (radius 50-200 m)
+    arm_angle_jitter: float = 10.0
+    curved_arm_probability: float = 0.2
+    arm_curvature: tuple[float, float] = (0.003, 0.012)  # 1/m, |curvature| of a bend (radius 83-333 m)
     arm_bend_offset: tuple[float, float] = (8.0, 20.0)  # m from the box edge to where a bend starts
     # Lane changes (`scgan_zoo.sources.synthetic.traffic`; 0: off): per vehicle on a multi-lane approach, the
     # probability that it changes once into an adjacent same-direction lane before the intersection (taking a
     # manoeuvre that lane allows), its lateral move lasting ``lane_change_duration`` seconds at its desired speed.
-    lane_change_probability: float = 0.0
+    lane_change_probability: float = 0.3
     lane_change_duration: tuple[float, float] = (3.0, 6.0)  # (the approaches are 45-90 m long)
     # Left turners yield to oncoming straight / right-turning traffic (`scgan_zoo.sources.synthetic.simulation`;
     # False: off), accepting a gap of at least their ``critical_gap`` (s, drawn per vehicle).
-    yield_to_oncoming: bool = False
+    yield_to_oncoming: bool = True
     critical_gap: tuple[float, float] = (4.0, 5.5)
 
     def __post_init__(self) -> None:
