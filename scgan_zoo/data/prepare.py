@@ -77,9 +77,11 @@ def world_difference(source: dict[str, Any], config: SynthDatasetConfig) -> str 
 
 
 def _world_defaults() -> dict[str, Any]:
-    from scgan_zoo.sources.synthetic import SyntheticWorldConfig
+    """What a manifest that does not name an option meant by it: the option's value when it was added. Every
+    option was added off; version 3 switched on those of `WORLD_V2_OPTIONS`, so their version 2 values count."""
+    from scgan_zoo.sources.synthetic import WORLD_V2_OPTIONS, SyntheticWorldConfig
 
-    return SyntheticWorldConfig().to_dict()
+    return SyntheticWorldConfig(**WORLD_V2_OPTIONS).to_dict()
 
 
 def synthetic_dataset_state(root: Path, config: SynthDatasetConfig) -> tuple[str, str | None]:

@@ -100,10 +100,11 @@ def test_a_dataset_of_another_world_is_regenerated_and_swapped_in(written, tmp_p
 def test_a_world_option_the_manifest_does_not_name_counts_as_at_its_default(written, tmp_path):
     root = copy_of(written["tiny"], tmp_path / "ds")
     m = manifest(root)
-    del m["source"]["world_config"]["red_light_probability"]  # as written before that option existed
+    del m["source"]["world_config"]["red_light_probability"]  # as written before that option existed (added off)
     (root / "manifest.json").write_text(json.dumps(m))
-    assert synthetic_dataset_state(root, cfg()) == ("current", None)
-    state, why = synthetic_dataset_state(root, cfg({**TINY_WORLD, "red_light_probability": 0.5}))
+    assert synthetic_dataset_state(root, cfg({**TINY_WORLD, "red_light_probability": 0.0})) == ("current", None)
+    # the version 3 default has red lights on: not the world the manifest's writer made
+    state, why = synthetic_dataset_state(root, cfg())
     assert state == "stale" and "red_light_probability" in why
 
 
