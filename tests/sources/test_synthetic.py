@@ -13,6 +13,7 @@ from shapely.geometry import LineString, Polygon
 from scgan_zoo.geometry import HEADING, HEADING_RATE, V, wrap_angle
 from scgan_zoo.scene import DT, VEHICLE_TYPES, Scene
 from scgan_zoo.sources.synthetic import (
+    WORLD_V2_OPTIONS,
     SyntheticWorldConfig,
     classify_maneuver,
     compliance_stats,
@@ -237,9 +238,12 @@ def test_lane_paths_walk_the_graph_and_respect_turn_only_lanes(worlds):
                 assert turn == "left"
                 left_only_turns += 1
             k = path.index(cid)
-            if 0 < k < len(path) - 1:  # observed before and after the connector: check the real motion
-                h = tr.states[i, tr.valid[i], HEADING]
-                dh = math.degrees(wrap_angle(h[-1] - h[0]))
+            if 0 < k < len(path) - 1:  # observed before and after the connector: check the real motion across it
+                # (from where it is nearest the connector's start to its end: over the whole track a bent arm's bend,
+                # up to 60 degrees, would count too; the jittered arms keep a straight within 20 degrees)
+                xy, h = tr.states[i, tr.valid[i], :2], tr.states[i, tr.valid[i], HEADING]
+                t0, t1 = (int(np.argmin(np.linalg.norm(xy - p, axis=1))) for p in lanes[cid].centerline[[0, -1]])
+                dh = math.degrees(wrap_angle(h[t1] - h[t0]))
                 observed = "left" if dh > 45 else "right" if dh < -45 else "straight"
                 assert observed == turn, (tr.ids[i], dh, turn)
     assert left_only_turns > 0
@@ -274,7 +278,8 @@ def test_stop_signs_hold_vehicles_for_their_dwell_and_then_release_them():
     rest their minimum gap of 1.5-3 m short of it, waited for good)."""
     from scgan_zoo.sources.synthetic.world import simulated_traffic
 
-    cfg = SyntheticWorldConfig(stop_sign_probability=1.0, num_steps=300)  # 30 s: time to queue, wait and go
+    # the stop signs alone (version 2's world; the red lights of version 3 hold some of these arms as well)
+    cfg = SyntheticWorldConfig(**WORLD_V2_OPTIONS, stop_sign_probability=1.0, num_steps=300)  # 30 s: queue, wait, go
     budget = int(15.0 / DT)  # ample for a queue's waits (each 1-2 s) and creeping up to the line
     waited = far = 0
     for seed in range(8):
@@ -303,9 +308,9 @@ def test_red_lights_hold_their_arms_until_green_and_queue_the_traffic():
     from scgan_zoo.sources.synthetic.layout import build_layout
     from scgan_zoo.sources.synthetic.world import simulated_traffic
 
-    on = SyntheticWorldConfig(red_light_probability=1.0, red_until=(9.0, 9.0))
+    on = SyntheticWorldConfig(red_light_probability=1.0, red_until=(9.0, 9.0))  # with the other options (defaults)
     off = replace(on, red_light_probability=0.0)
-    for seed in range(4):  # drawn after the rest of the layout: the same roads and lane graph with it or without
+    for seed in range(4):  # drawn after the rest of the layout (angles and bends too): the same roads and lane graph
         off_layout = build_layout(np.random.default_rng(seed), off)
         on_layout = build_layout(np.random.default_rng(seed), on)
         assert off_layout.red_until == {} and on_layout.red_until == {k: 9.0 for k in on_layout.arms}
@@ -313,11 +318,14 @@ def test_red_lights_hold_their_arms_until_green_and_queue_the_traffic():
         for k, lane in off_layout.lanes.items():
             assert np.array_equal(lane.centerline, on_layout.lanes[k].centerline)
             assert lane.successors == on_layout.lanes[k].successors
+    # Nobody held crosses before green, with the other options or without; the red lights alone (version 2's world
+    # otherwise: yielding left turners, at the defaults, stop traffic too) at least double the slow vehicles.
+    alone = replace(SyntheticWorldConfig(**WORLD_V2_OPTIONS), red_light_probability=1.0, red_until=(9.0, 9.0))
     green = int(round(9.0 / DT))
     held = went = 0
-    slow, queued = {"on": 0, "off": 0}, {"on": 0, "off": 0}
+    slow, queued = {"on": 0, "off": 0, "with the options": 0}, {"on": 0, "off": 0, "with the options": 0}
     for seed in range(10):
-        for name, cfg in (("on", on), ("off", off)):
+        for name, cfg in (("on", alone), ("off", replace(alone, red_light_probability=0.0)), ("with the options", on)):
             _, _, agents, sim = simulated_traffic(seed, replace(cfg, num_steps=160))
             t = green - 5  # just before green
             for i, ag in enumerate(agents):
@@ -332,9 +340,9 @@ def test_red_lights_hold_their_arms_until_green_and_queue_the_traffic():
                 assert (sim.s[i, :green][before] <= ag.stop_s + 1e-9).all()  # nobody held crosses before green
                 held += 1
                 went += bool((sim.s[i, green:][sim.valid[i, green:]] > ag.stop_s).any())
-    assert held >= 50 and went >= 25, (held, went)
+    assert held >= 100 and went >= 50, (held, went)
     assert slow["on"] >= 2 * slow["off"] and queued["on"] > queued["off"], (slow, queued)
-    rate = compliance_stats([generate_scene(s, on) for s in range(6)])["rate"]
+    rate = compliance_stats([generate_scene(s, alone) for s in range(6)])["rate"]
     assert rate > 0.05  # the paper's case still occurs (vehicles turning after the light)
 
 
@@ -433,7 +441,10 @@ def test_compliance_cases_are_frequent(worlds):
     assert stats["compliance_cases"] <= stats["straight_history"] <= stats["eligible"]
     assert sum(stats["future_maneuvers"].values()) == stats["eligible"]
     assert stats["future_maneuvers"]["left"] > 0 and stats["future_maneuvers"]["right"] > 0
-    assert stats["rate"] >= 0.10
+    # The paper's case under the defaults: measured on seeds 0-19, 0.096 in world version 3 (0.181 in version 2:
+    # straight 4x as likely as each turn alone takes it to 0.135, the other version 3 options alone to 0.130;
+    # seeds 20-99 in blocks of 20: 0.115, 0.087, 0.086, 0.095), so at least 0.08.
+    assert stats["rate"] >= 0.08
     # A scene with only straight manoeuvres has no such cases.
     straight = replace(SyntheticWorldConfig(), maneuver_weights=(0.0, 1.0, 0.0), lanes_per_approach=(1, 1),
                        t_intersection_probability=0.0)

@@ -6,8 +6,8 @@ and the oracle draws its choices."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -77,14 +77,14 @@ _V2 = {
                    2427.0743244663304, 16.029303235378283]),
 }
 _FINGERPRINTS = {3: {
-    0: (24, 2559, [1143834.212361868, -870214.0918881078, 9364.387468434217, -340.31118628366573,
-                   838.6242869982051, -27.968292887549552]),
-    1: (27, 2718, [771178.8690404042, 476917.51074275986, 18070.900732500257, -802.9709149814279,
-                   -1305.161057186115, -27.93468279969194]),
-    2: (15, 1510, [315813.05079266365, 74201.52071057876, 9351.819944312532, -406.44430238947854,
-                   -290.2721616163718, -35.396137398091646]),
-    3: (23, 2451, [123740.30227797663, 247760.44237688286, 11010.815854489008, -709.217903875439,
-                   -593.3826547272859, 1.4294677454893783]),
+    0: (19, 2045, [-495110.5751464932, -898350.5938746841, 8838.999507410634, -34.50548513988837,
+                   1931.0355072877835, -18.021881477462145]),
+    1: (24, 2510, [1094748.21314219, 950210.5103429812, 10713.113413877027, -1344.8819926589833,
+                   -1788.4801338409357, -52.692200687671566]),
+    2: (19, 1927, [544742.897557034, 428916.76204155886, 10853.942601543376, -433.64757741638135,
+                   720.6007285604132, 15.001720922183875]),
+    3: (23, 2440, [4264.789838821235, -225949.2540048157, 10920.89217539632, -710.2094741302423,
+                   -1459.2182886894507, 29.28273138744647]),
 }}
 
 
@@ -162,31 +162,51 @@ def test_lane_paths_walk_the_graph_with_one_change_into_a_lane_that_allows_the_t
     assert mandatory >= 5 and discretionary >= 5, (mandatory, discretionary)
 
 
+def _approach_line(lanes, layout, lid: int) -> np.ndarray:
+    """``[P, 2]`` the centreline (in the frame of ``lanes``) of the whole incoming lane that segment ``lid`` is of."""
+    chain = next(c for arm in layout.arms.values() for c in arm.in_chain if lid in c)
+    return np.concatenate([lanes[chain[0]].centerline] + [lanes[c].centerline[1:] for c in chain[1:]])
+
+
+def _along_and_across(line: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For points ``xy`` [K, 2]: the arc length of their nearest point on the polyline ``line`` [P, 2], their signed
+    distance from it (+: to the left when driving along it) and its direction there (rad), each [K]."""
+    a, d = line[:-1], np.diff(line, axis=0)
+    seg = np.linalg.norm(d, axis=1)
+    u = d / seg[:, None]
+    r = xy[:, None, :] - a[None]  # [K, P-1, 2]
+    t = np.clip((r * u[None]).sum(-1), 0.0, seg[None])
+    k = np.argmin(np.linalg.norm(r - t[..., None] * u[None], axis=-1), axis=1)
+    rk, uk = r[np.arange(len(xy)), k], u[k]
+    along = np.concatenate([[0.0], np.cumsum(seg)])[k] + t[np.arange(len(xy)), k]
+    return along, uk[:, 0] * rk[:, 1] - uk[:, 1] * rk[:, 0], np.arctan2(uk[:, 1], uk[:, 0])
+
+
 def test_lane_changes_are_smooth_and_end_centred_in_the_neighbour_lane(changing):
-    """Measured on the track against the map: the signed distance from the centreline of the lane it leaves goes
-    monotonically from ~0 to one lane width (up to its constant 0.15 m offset), with bounded lateral acceleration."""
-    checked = 0
-    for world, *_ in changing:
+    """Measured on the track against the map: the signed distance from the centreline of the lane it leaves (the
+    whole incoming lane's polyline: along a bent arm too) goes monotonically from ~0 to one lane width (up to its
+    constant 0.15 m offset), with bounded lateral acceleration."""
+    checked = bent = 0
+    for world, layout, *_ in changing:
         lanes, tr = world.scene.map.lanes, world.scene.tracks
         for k, tid in enumerate(tr.ids):
             steps = _neighbour_steps(world, world.lane_paths.get(tid, []))
             if not steps:
                 continue
             a, b = steps[0]
-            p0, p1 = lanes[a].centerline[0], lanes[a].centerline[-1]
-            d = (p1 - p0) / np.linalg.norm(p1 - p0)
-            width = float(np.cross(d, lanes[b].centerline[0] - p0))  # signed: + to the left
+            own = _approach_line(lanes, layout, a)
+            width = float(_along_and_across(own, lanes[b].centerline[:1])[1][0])  # signed: + to the left
             xy = tr.states[k, tr.valid[k], :2]
-            end = next(lid for lid in world.lane_paths[tid] if lanes[lid].is_intersection) if any(
-                lanes[lid].is_intersection for lid in world.lane_paths[tid]) else None
-            if end is not None:  # up to the box (its approach is straight)
-                xy = xy[(xy - p0) @ d <= (lanes[end].centerline[0] - p0) @ d]
-            lateral = np.cross(d, xy - p0) / width  # 0 on the lane it leaves, 1 on the neighbour
+            along, across, direction = _along_and_across(own, xy)
+            before = along < np.linalg.norm(np.diff(own, axis=0), axis=1).sum() - 1e-6
+            xy, across, direction = xy[before], across[before], direction[before]  # up to the box
+            lateral = across / width  # 0 on the lane it leaves, 1 on the neighbour
             assert 3.2 - 1e-6 <= abs(width) <= 3.8 + 1e-6
             moving = (lateral > 0.06) & (lateral < 0.94)
             if not (lateral[0] < 0.06 and lateral[-1] > 0.94):
                 continue  # not observed over its whole move
             checked += 1
+            bent += bool(np.ptp(np.unwrap(np.arctan2(*np.diff(own, axis=0).T[::-1]))) > 0.05)
             assert lateral.min() > -0.06 and lateral.max() < 1.06  # within its 0.15 m lateral offset of the lanes
             assert np.all(np.diff(lateral[moving]) > -1e-6)  # monotone: one move, never back
             run = np.flatnonzero(moving)
@@ -194,9 +214,9 @@ def test_lane_changes_are_smooth_and_end_centred_in_the_neighbour_lane(changing)
             y = lateral * abs(width)
             accel = np.abs(np.diff(y, 2)) / DT**2
             assert accel.max() < 1.6 * CHANGES.lateral_accel[1]  # the speed cap keeps it within the drivers' limit
-            heading = tr.states[k, tr.valid[k], HEADING][: len(xy)]
-            assert np.abs(wrap_angle(heading - math.atan2(d[1], d[0])))[moving].max() < 0.3
-    assert checked >= 15, checked
+            heading = tr.states[k, tr.valid[k], HEADING][before]
+            assert np.abs(wrap_angle(heading - direction))[moving].max() < 0.3
+    assert checked >= 15 and bent >= 3, (checked, bent)
 
 
 def test_some_vehicles_change_lanes_and_none_overlap_outside_the_box(changing):
@@ -225,15 +245,15 @@ def test_in_dense_traffic_lane_changers_wait_for_room_and_nobody_overlaps(dense)
                 continue
             k = int(k[0]) + 1
             arm = next(a for a in layout.arms.values() if ag.route.lane_ids[0] in sum(a.in_chain, []))
-            line = np.concatenate([layout.lanes[lid].centerline for lid in arm.in_chain[ch.to_lane]])
-            d = (line[-1] - line[0]) / np.linalg.norm(line[-1] - line[0])
+            line = _approach_line(layout.lanes, layout, arm.in_chain[ch.to_lane][0])  # (along a bend too)
+            length = np.linalg.norm(np.diff(line, axis=0), axis=1).sum()
+            along, across, direction = _along_and_across(line, states[:, k, :2])
             for j, other in enumerate(agents):
                 if j == i or not other.interacts or not sim.valid[j, k]:
                     continue
-                rel = states[j, k, :2] - line[0]
-                heading_ok = abs(wrap_angle(states[j, k, HEADING] - math.atan2(d[1], d[0]))) < 0.5
-                if heading_ok and abs(np.cross(d, rel)) < 0.5 * layout.width and 0 <= rel @ d <= np.linalg.norm(line[-1] - line[0]):
-                    gaps.append(abs((states[j, k, :2] - states[i, k, :2]) @ d) - 0.5 * (ag.length + other.length))
+                heading_ok = abs(wrap_angle(states[j, k, HEADING] - direction[j])) < 0.5
+                if heading_ok and abs(across[j]) < 0.5 * layout.width and 0 < along[j] < length:
+                    gaps.append(abs(along[j] - along[i]) - 0.5 * (ag.length + other.length))
     g = np.array(gaps)
     assert g.size >= 150 and np.mean(g < 0) < 0.03 and np.percentile(g, 5) > 2.0, (g.size, np.mean(g < 0))
 
@@ -268,7 +288,8 @@ def _rectangles(states: np.ndarray, length: float, width: float) -> np.ndarray:
 
 
 def test_with_lane_changes_the_compliance_case_still_occurs():
-    cfg = SyntheticWorldConfig(lane_change_probability=0.5)
+    # the lane changes alone (version 2's world otherwise; the defaults' rate is test_synthetic's)
+    cfg = SyntheticWorldConfig(**{**WORLD_V2_OPTIONS, "lane_change_probability": 0.5})
     stats = compliance_stats([generate_scene(s, cfg) for s in range(6)])
     assert stats["rate"] > 0.08 and stats["future_maneuvers"][LEFT] > 0 and stats["future_maneuvers"][RIGHT] > 0
 
@@ -354,8 +375,8 @@ def _duel(oncoming_late: float, yields: bool, follower: bool = False):
     arm 2 (10 m/s, reaching the area ``oncoming_late`` s after 5 s), and optionally a straight car 15 m behind the
     turner in its lane: a 4-way with one lane per approach and no signs. Returns the agents, their simulation and
     the pair's conflict area (`_zones`)."""
-    cfg = SyntheticWorldConfig(lanes_per_approach=(1, 1), t_intersection_probability=0.0, stop_sign_probability=0.0,
-                               crosswalk_probability=0.0, yield_to_oncoming=True)
+    cfg = SyntheticWorldConfig(**{**WORLD_V2_OPTIONS, "yield_to_oncoming": True}, lanes_per_approach=(1, 1),
+                               t_intersection_probability=0.0, stop_sign_probability=0.0, crosswalk_probability=0.0)
     layout = build_layout(np.random.default_rng(0), cfg)
     rng, cache = np.random.default_rng(1), {}
     turner = draw_vehicle(rng, cfg, layout, cache, layout.arms[0], 0, maneuver=LEFT)
@@ -393,11 +414,12 @@ def test_a_left_turner_waits_for_an_oncoming_car_within_its_gap_and_goes_after_i
 
 
 def test_yielding_keeps_the_compliance_case_and_stops_more_traffic():
-    on = SyntheticWorldConfig(yield_to_oncoming=True)
+    off = SyntheticWorldConfig(**WORLD_V2_OPTIONS)  # the yielding alone (the defaults' rate is test_synthetic's)
+    on = replace(off, yield_to_oncoming=True)
     scenes = [generate_scene(s, on) for s in range(6)]
     assert compliance_stats(scenes)["rate"] > 0.08
     slow = {}
-    for name, scs in (("on", scenes), ("off", [generate_scene(s) for s in range(6)])):
+    for name, scs in (("on", scenes), ("off", [generate_scene(s, off) for s in range(6)])):
         veh = [(sc.tracks.states[i, sc.tracks.valid[i], 2]) for sc in scs for i, t in enumerate(sc.tracks.object_types)
                if t in ("vehicle", "bus")]
         slow[name] = float(np.mean(np.concatenate(veh) < 0.5))
@@ -426,7 +448,10 @@ def test_a_draw_with_the_vehicles_own_choices_replays_its_track_with_both_option
 
 
 def test_the_oracle_draws_the_lane_change_where_the_past_leaves_it_open():
-    cfg = replace(SyntheticWorldConfig(), lane_change_probability=0.5, lanes_per_approach=(2, 3))
+    # the lane changes alone (version 2's world otherwise). At the defaults, on these seeds, only 1 open change had
+    # futures a lane width apart, and with the red lights or the yielding off a logged right turn was missing from
+    # 16 futures that all go straight (straight 4x as likely as a turn)
+    cfg = SyntheticWorldConfig(**{**WORLD_V2_OPTIONS, "lane_change_probability": 0.5}, lanes_per_approach=(2, 3))
     small = OracleConfig(futures=16, candidates=64)
     open_, pinned, lateral_spread = 0, 0, []
     for seed in (0, 1):

@@ -19,7 +19,12 @@ from scgan_zoo.geometry import HEADING, RasterGeometry, wrap_angle
 from scgan_zoo.metrics.functional.regions import exact_offroad_distance
 from scgan_zoo.scene import VEHICLE_TYPES
 from scgan_zoo.schema import SampleConfig
-from scgan_zoo.sources.synthetic import WORLD_V2_OPTIONS, SyntheticWorldConfig, compliance_stats, generate_world
+from scgan_zoo.sources.synthetic import (
+    WORLD_V2_OPTIONS,
+    SyntheticWorldConfig,
+    compliance_stats,
+    generate_world,
+)
 from scgan_zoo.sources.synthetic.layout import build_layout
 
 JITTER = 15.0
@@ -146,9 +151,10 @@ def _reference_s(arm, s: np.ndarray, lat: float) -> np.ndarray:
 
 
 def test_the_road_curvature_statistic_moves_with_the_option():
-    # `scgan_zoo.data.statistics.lane_curvatures`, the benchmark's road-curvature statistic: no curved lanes in the
-    # default world, most of them on bends with the option.
-    default = np.concatenate([lane_curvatures(generate_world(s).scene.map) for s in range(4)])
+    # `scgan_zoo.data.statistics.lane_curvatures`, the benchmark's road-curvature statistic: no curved lanes with the
+    # option off (the defaults' other options on: angled arms stay straight), most of them on bends with it.
+    off = replace(SyntheticWorldConfig(), curved_arm_probability=0.0)
+    default = np.concatenate([lane_curvatures(generate_world(s, off).scene.map) for s in range(4)])
     cfg = SyntheticWorldConfig(curved_arm_probability=1.0, arm_curvature=(0.015, 0.02), arm_bend_offset=(5.0, 5.0))
     curved = np.concatenate([lane_curvatures(generate_world(s, cfg).scene.map) for s in range(4)])
     assert default.max() < 1e-9

@@ -9,7 +9,7 @@ counter-clockwise); `Transform` takes it into the world frame.
   (``lane_width``, 3.2-3.8 m), its own length (``approach_length``), cut into lane segments of
   ``segment_length``. Traffic drives on the right. By default every arm is straight, at a multiple of
   90 degrees, and the intersection box is a square that clears the widest road by ``corner_margin``.
-* **Road geometry** (options, off by default; `Arm` has the arm coordinates): with ``arm_angle_jitter``
+* **Road geometry** (options, on by default since world version 3; `Arm` has the arm coordinates): with ``arm_angle_jitter``
   each arm's direction is drawn within +-jitter degrees of its multiple of 90 (under 22.5, so arms keep
   their order, over 45 degrees apart, and a straight stays within 45 degrees of straight, a turn beyond);
   an arm's mouth (where its lanes meet the connectors) moves out, 0.25 m at a time, until every two roads
@@ -20,8 +20,8 @@ counter-clockwise); `Transform` takes it into the world frame.
   straight on; its lanes are concentric arcs of it (polylines of chords at most 1 m along the centre line,
   boundaries exactly half a lane width out), so neighbours stay parallel. A bend that would come within two
   sidewalks (3 m each) of another road is halved, up to 4 times, then dropped. Their draws come after the
-  rest of the layout and only when on: off, the world is the default one bit for bit; on, a seed keeps its
-  lane counts, turn lanes, stop signs and crosswalks.
+  rest of the layout (all but the red lights, drawn last) and only when on: off, the world is the one without
+  them bit for bit; on, a seed keeps its lane counts, turn lanes, stop signs and crosswalks.
 * **Lane graph** (Argoverse 2 semantics): lanes are directed; ``left_neighbor``/``right_neighbor``
   link adjacent same-direction lanes of the same stretch (lane index 0 is the leftmost, next to the
   centre line); ``successors``/``predecessors`` chain the segments of a lane and link each approach
@@ -285,8 +285,9 @@ def build_layout(rng: np.random.Generator, cfg: SyntheticWorldConfig) -> Layout:
     """A random 4-way or T intersection: arms, their lane segments, turn lanes and connectors, areas.
 
     The draws come in a fixed order: the arms' lanes, lengths, stop signs and crosswalks, the turn lanes, then,
-    each only when its option is on, red lights and the arms' angles and bends; so an option left off draws
-    nothing, and one turned on keeps the lanes, turns and signs drawn before it."""
+    each only when its option is on, the arms' angles, their bends and the red lights; so an option left off draws
+    nothing, and one turned on keeps the lanes, turns and signs drawn before it (red lights, drawn last, keep the
+    whole road)."""
     is_t = bool(rng.random() < cfg.t_intersection_probability)
     missing = int(rng.integers(4)) if is_t else -1
     width = float(rng.uniform(*cfg.lane_width))
@@ -299,15 +300,15 @@ def build_layout(rng: np.random.Generator, cfg: SyntheticWorldConfig) -> Layout:
         patterns = _lane_patterns(offered, arm.n_in)
         arm.allowed = list(patterns[int(rng.integers(len(patterns)))])
         arm.start = half
-    red_until = {}
-    if cfg.red_light_probability > 0:  # drawn only when on: the rest of the layout is the same either way
-        for k in sorted(arms):
-            if rng.random() < cfg.red_light_probability:
-                red_until[k] = float(rng.uniform(*cfg.red_until))
     if cfg.arm_angle_jitter > 0:
         _jitter_arms(rng, cfg.arm_angle_jitter, arms, width, margin)
     if cfg.curved_arm_probability > 0:
         _bend_arms(rng, cfg, arms, width)
+    red_until = {}
+    if cfg.red_light_probability > 0:  # drawn last and only when on: the rest of the layout is the same either way
+        for k in sorted(arms):
+            if rng.random() < cfg.red_light_probability:
+                red_until[k] = float(rng.uniform(*cfg.red_until))
     lanes: dict[int, LaneSegment] = {}
     lengths: dict[int, float] = {}
     _add_straight_lanes(arms, width, lanes, lengths)

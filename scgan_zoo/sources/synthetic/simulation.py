@@ -9,7 +9,7 @@ time, then go; at a red light (an option) they stop there the same way and go wh
 until there is room) or start mid-route at t=0, and leave (become invalid) when they run off the end of
 their exit road: every actor is valid on one contiguous run.
 
-Two options, off by default (with them off nothing of theirs runs):
+Two options, on by default since world version 3 (with them off nothing of theirs runs):
 
 * **Lane changes** (``lane_change_probability``): during its lateral move a vehicle is in both lanes, a leader
   for the traffic of each (by the other lane's position beside it) and following the leaders of each: the lane

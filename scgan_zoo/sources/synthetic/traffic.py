@@ -8,15 +8,15 @@
   acceleration, headway, minimum gap), and a per-route speed cap: the desired speed, limited on curves to
   ``sqrt(a_lat / curvature)`` and back-propagated with the comfortable deceleration, so vehicles slow
   down *before* turns. A vehicle on an approach with a stop sign (``stop_sign_probability``) stops at the
-  line for 1-2 s, unless it starts too close to stop comfortably. With ``red_light_probability`` (off by
-  default) an arm may have a red light that turns green at a time drawn from ``red_until``: its vehicles stop at
+  line for 1-2 s, unless it starts too close to stop comfortably. With ``red_light_probability`` (0: off;
+  0.5 by default) an arm may have a red light that turns green at a time drawn from ``red_until``: its vehicles stop at
   the line (same rule) and queue behind each other until then, and go at green (after their dwell too where
   the arm also has a stop sign).
-* **Lane changes** (``lane_change_probability``, off by default): a vehicle on a multi-lane approach may change
+* **Lane changes** (``lane_change_probability``, 0: off): a vehicle on a multi-lane approach may change
   once into an adjacent same-direction lane before the intersection, taking a manoeuvre that lane allows
   (a mandatory change where its own lane does not allow it), over ``lane_change_duration`` seconds at its
   desired speed (`draw_vehicle`; the route's path and lane ids record the move, `_changed_route`).
-* **Critical gaps** (``yield_to_oncoming``, off by default): each vehicle draws the least gap to oncoming traffic
+* **Critical gaps** (``yield_to_oncoming``, False: off): each vehicle draws the least gap to oncoming traffic
   it accepts to turn left (``critical_gap``); the simulation uses it.
 * **Arrival times**: each vehicle is given a target arrival time at its stop line drawn from
   ``arrival_window`` (seconds of scene time) and is placed (or made to enter) accordingly (see the
