@@ -26,7 +26,7 @@ from scgan_zoo.sources.synthetic import (
     classify_maneuver,
     generate_world,
 )
-from scgan_zoo.sources.synthetic.oracle import _connector, _Draws
+from scgan_zoo.sources.synthetic.oracle import _OPEN, _connector, _Draws
 
 STRIDE = 25  # every 25th eligible step of each vehicle: ~80 samples over the two worlds
 WORLDS = {"default": (1, SyntheticWorldConfig()), "stop signs": (3, SyntheticWorldConfig(stop_sign_probability=1.0)),
@@ -94,6 +94,43 @@ def test_a_draw_with_the_vehicles_own_choices_replays_its_track() -> None:
             stop_events += waits
             checked += 1
     assert stop_events >= 6 and checked >= 30, (stop_events, checked)
+
+
+def test_every_step_of_the_combined_options_replays_from_the_logged_state() -> None:
+    # The default world runs every option at once (red lights, yielding, lane changes). From the logged state at any
+    # step, a draw with the vehicle's own choices takes the world's next two steps: a red light it rolled through
+    # holds it at no stop line (whose NaN gap would void its yield), and the acceleration its yield rule reads as
+    # an oncoming vehicle is the logged one, not the one the previous rollout left (hence the steps in reverse).
+    checked = 0
+    for seed in (1, 3):
+        oracle = SyntheticOracle(seed, SyntheticWorldConfig())
+        sim = oracle.sim
+        for i, agent in enumerate(oracle.agents):
+            steps = np.flatnonzero(sim.valid[i])
+            if agent.object_type == "cyclist" or steps.size < 3:
+                continue
+            draws = _Draws(oracle.agents, i, [agent], oracle.layout)
+            for t in steps[-3::-1]:
+                _, a = draws.rollout(sim, int(t), int(t), int(t) + 2)
+                assert np.array_equal(a[0], sim.a[i, t : t + 2]), (seed, i, t)
+                checked += 1
+    assert checked >= 3000, checked
+
+
+def test_a_drawn_stop_lies_on_the_draws_own_route() -> None:
+    # Whether a stop line holds the vehicle is kept; where it stops is the world's rule (half its length and 0.5 m
+    # before the stop line) on the route of the draw, which with another lane change (or none) meets the stop
+    # line at another arc length than the logged route.
+    oracle = SyntheticOracle(3, SyntheticWorldConfig())
+    elsewhere = 0
+    for actor in sorted({a for a, _ in eligible_targets(oracle.scene, SampleConfig(), 50)}):
+        logged = oracle.agents[oracle.keep[actor]]
+        if not math.isfinite(logged.stop_s):
+            continue
+        for d in oracle._draws(actor, _OPEN).agents:
+            assert d.stop_s == d.route.stop_s - 0.5 * logged.length - 0.5
+            elsewhere += abs(d.route.stop_s - logged.route.stop_s) > 0.05
+    assert elsewhere >= 100, elsewhere
 
 
 def test_the_history_weights_are_the_tracker_noise_likelihood() -> None:

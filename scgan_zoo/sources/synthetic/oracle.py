@@ -10,8 +10,8 @@ draws those futures by re-simulating the target with the world's own code (`draw
 What is kept, what is drawn again
 ---------------------------------
 * **Kept** (the past shows it, or the world fixed it before the past): the vehicle's approach lane, type,
-  size, lateral offset in its lane and whether its approach's stop sign or red light applies to it; its state from the
-  first history step on (position along its route, speed, time already waited at the stop line), the
+  size, lateral offset in its lane and whether its approach's stop sign or red light applies to it (where it
+  stops is then the world's rule on the draw's own route); its state from the first history step on (position along its route, speed, time already waited at the stop line), the
   world's own, without tracker noise.
 * **Drawn again** from the world's prior (`draw_vehicle`): the manoeuvre among those its lane allows while
   the vehicle is still before its connector at t_c (once in the connector its path shows it), and every
@@ -234,8 +234,11 @@ class SyntheticOracle:
                 drawn = draw_vehicle(rng, self.world_config, self.layout, self._routes, self.layout.arms[arm_k], lane,
                                       maneuver=maneuver if pinned == _MANEUVER else None,
                                       bus=orig.object_type == "bus", lane_change=change)
+                # whether the stop line holds it is kept, its stop position is on the draw's route (`draw_vehicle`'s
+                # rule): a route with another lane change (or none) reaches the stop line at another arc length
+                stop_s = drawn.route.stop_s - 0.5 * orig.length - 0.5 if math.isfinite(orig.stop_s) else math.nan
                 agents.append(replace(drawn, length=orig.length, width=orig.width, lateral_offset=orig.lateral_offset,
-                                      stop_s=orig.stop_s))
+                                      stop_s=stop_s))
             self._cache[key] = _Draws(self.agents, target, agents, self.layout)
         return self._cache[key]
 
@@ -262,6 +265,7 @@ class _Draws:
         self.maneuvers = [layout.connector_turns[_connector(layout, d)] for d in draws]
         self.change_start = np.array([math.inf if d.route.change is None else d.route.change.start for d in draws])
         self.stop_dwell = agents[target].stop_dwell
+        self.stops = bool(np.isfinite(agents[target].stop_s))  # the draws keep it (`SyntheticOracle._draws`)
         self.traffics = []
         for lo in range(0, len(draws), _CHUNK):
             traffic = _Traffic(agents + draws[lo : lo + _CHUNK], layout)
@@ -276,7 +280,10 @@ class _Draws:
         step) and the accelerations of each step, ``[M, t_end - t0]`` each."""
         N, target = self.n, self.target
         timer = float(sim.stop_timer[target, t0])
-        applies = bool(sim.stopping[target, t0]) or timer >= self.stop_dwell  # still to stop, or stopped there
+        # still to stop, or stopped there; never where no stop line holds it (it rolled through: NaN ``stop_s``,
+        # whose NaN gap would void every other hold, a yield's or a lane change's), whatever its dwell (0 at a red
+        # light alone, which a timer of 0 would meet)
+        applies = self.stops and (bool(sim.stopping[target, t0]) or timer >= self.stop_dwell)
         s_out, a_out = [], []
         for traffic in self.traffics:
             c = slice(N, None)
@@ -293,8 +300,10 @@ class _Draws:
                 traffic.stopping[:N], traffic.committed[:N] = sim.stopping[:, step], sim.committed[:, step]
                 traffic.accel[:N] = sim.a[:, step - 1] if step > 0 else 0.0
                 traffic.active[target] = False  # the draws take its place
-                if step <= t_c:
+                if step <= t_c:  # (the last step's acceleration too: an oncoming vehicle's yield rule reads it,
+                    # and it would be the previous rollout's at t0)
                     traffic.s[c], traffic.v[c] = sim.s[target, step], sim.v[target, step]
+                    traffic.accel[c] = traffic.accel[target]
                 s_part[:, k] = traffic.s[c]
                 a_part[:, k] = traffic.step(step * DT)[c]
             s_out.append(s_part)
