@@ -63,6 +63,22 @@ class Case:
         return next((world.connector_turns[lid] for lid in path if lid in world.connector_turns), None)
 
 
+def reachable_lanes(oracle: SyntheticOracle, actor: int, t: int) -> tuple[int, int, list[int]]:
+    """The arm, the incoming lane track ``actor`` is on at step ``t`` and the lanes whose manoeuvres it may still take
+    (the world's rule, `draw_vehicle`): the lane it changed into once its lane change has begun, else its own lane
+    and, where the world has lane changes, its neighbours on the approach (a lane change moves into an adjacent
+    lane)."""
+    agent = oracle.agents[oracle.keep[actor]]
+    arm, lane, _ = oracle._turn_of[_connector(oracle.layout, agent)]  # the lane it takes the connector from
+    change = agent.route.change
+    if change is not None and oracle.sim.s[oracle.keep[actor], t] >= change.start:
+        return arm, lane, [lane]
+    lane = agent.lane_change.from_lane if agent.lane_change is not None else lane
+    if oracle.world_config.lane_change_probability == 0:
+        return arm, lane, [lane]
+    return arm, lane, [j for j in (lane - 1, lane, lane + 1) if 0 <= j < oracle.layout.arms[arm].n_in]
+
+
 @pytest.fixture(scope="module")
 def cases() -> list[Case]:
     out = []
@@ -182,15 +198,18 @@ def test_the_manoeuvre_is_drawn_again_only_before_the_connector(cases: list[Case
     for c in cases:
         o, target = c.oracle, c.oracle.keep[c.actor]
         agent = o.agents[target]
-        allowed = o.layout.lane_maneuvers[agent.route.lane_ids[0]]
-        assert set(c.futures.maneuvers) <= allowed  # only what the lane allows
+        arm, lane, lanes = reachable_lanes(o, c.actor, c.t)
+        # only what the lanes it may still take allow
+        assert set(c.futures.maneuvers) <= set().union(*(o.layout.arms[arm].allowed[j] for j in lanes))
+        allowed = o.layout.arms[arm].allowed[lane]
         connector = _connector(o.layout, agent)
         if o.sim.s[target, c.t] >= agent.route.lane_start[connector]:  # in the connector: its path shows the turn
             assert set(c.futures.maneuvers) == {o.layout.connector_turns[connector]}
         elif len(allowed) > 1:
             open_lanes.append(len(set(c.futures.maneuvers)) > 1)
     # Before the connector on a lane with a choice, the history pins the manoeuvre only close to the turn
-    # (a turning driver slows down for it): most such samples keep several.
+    # (a turning driver slows down for it): most such samples keep several. (A neighbour's manoeuvres add little:
+    # they need a lane change (lane_change_probability) still to begin after t_c, then that lane's weights.)
     assert len(open_lanes) >= 20 and np.mean(open_lanes) >= 0.5
 
 
@@ -228,21 +247,28 @@ def test_futures_stay_on_the_drivable_areas_while_on_the_map(cases: list[Case]) 
 
 
 def test_the_oracle_follows_the_worlds_options() -> None:
-    # Every vehicle that may turn left does (maneuver_weights), at a low speed limit: the oracle draws the same.
+    # Every vehicle turns left from a lane that allows it (maneuver_weights; a lane without a left turn gives any of
+    # its own, uniformly), at a low speed limit: the oracle draws the same, among the lanes the vehicle may still
+    # take (its own, or a neighbour through a lane change).
     cfg = SyntheticWorldConfig(maneuver_weights=(1.0, 0.0, 0.0), speed_limit=(6.0, 6.0))
     oracle = SyntheticOracle(1, cfg, OracleConfig(futures=8, candidates=32))
-    checked = 0
+    checked = left_only = 0
     for actor, t in eligible_targets(oracle.scene, SampleConfig(), 30):
         f = oracle.futures(actor, t, PAPER_LAYOUT)
-        agent = oracle.agents[oracle.keep[actor]]
-        if LEFT in oracle.layout.lane_maneuvers[agent.route.lane_ids[0]]:
-            assert set(f.maneuvers) == {LEFT}
-            checked += 1
+        arm, _, lanes = reachable_lanes(oracle, actor, t)
+        allowed = [oracle.layout.arms[arm].allowed[j] for j in lanes]
+        weighted = set().union(*({LEFT} if LEFT in a else a for a in allowed))
+        assert set(f.maneuvers) <= weighted
+        if LEFT in set().union(*allowed):  # the weights rule something out that the lanes allow
+            checked += weighted != set().union(*allowed)
+            if weighted == {LEFT}:
+                assert set(f.maneuvers) == {LEFT}
+                left_only += 1
         # desired speeds are at most 1.05 x the limit and the car follower never exceeds its desired speed
         start = oracle.sim.v[oracle.keep[actor], t]
         travelled = np.linalg.norm(np.diff(f.xy_world, axis=1), axis=-1).sum(axis=1)
         assert travelled.max() <= max(start, 1.05 * 6.0) * 3.5 + 0.1
-    assert checked >= 3
+    assert checked >= 3 and left_only >= 3, (checked, left_only)
 
 
 def test_the_futures_weights_and_frame(cases: list[Case]) -> None:
@@ -273,7 +299,8 @@ def test_deterministic_in_any_order_and_the_world_untouched(cases: list[Case]) -
         assert np.array_equal(f.xy_world, c.futures.xy_world) and np.array_equal(f.weights, c.futures.weights)
         assert f.maneuvers == c.futures.maneuvers
     assert np.array_equal(generate_world(seed, cfg).scene.tracks.states, before)
-    late = next(c for c in mine if c.t >= 7)
+    # (observed over that layout's longer history: the vehicles of the default world may enter late)
+    late = next(c for c in mine if c.t >= 7 and c.oracle.sim.valid[c.oracle.keep[c.actor], c.t - 7 : c.t + 1].all())
     other = again.futures(late.actor, late.t, TimeLayout(8, 0.1, 4, 1.0))
     assert other.xy_world.shape[1] == 4  # the sample's time layout (8 past states, 4 points 1 s apart)
 
