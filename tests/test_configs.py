@@ -25,7 +25,12 @@ import torch
 import yaml
 
 from scgan_zoo.cli import cli_main
-from scgan_zoo.data.build import EthUcyDatasetConfig, SynthDatasetConfig, write_eth_ucy_dataset, write_synthetic_dataset
+from scgan_zoo.data.build import (
+    EthUcyDatasetConfig,
+    SynthDatasetConfig,
+    write_eth_ucy_dataset,
+    write_synthetic_dataset,
+)
 from scgan_zoo.metrics import paper_metrics
 from scgan_zoo.models import create_model, is_model, list_models, model_module, tiny_args
 from scgan_zoo.tasks import ForecastEvaluation, SocialLSTMTask, TrajectoryGAN
@@ -221,6 +226,15 @@ def test_model_configs_combine_with_the_data_configs(name: str, data_config: Pat
     data = load_yaml(data_config)["data"]
     assert (cli.datamodule.hparams.root, cli.datamodule.hparams.synthetic) == (data["root"], data["synthetic"])
     assert type(cli.model.model) is type(create_model(registered_model(name)))
+
+
+def test_the_world_v2_data_config_is_the_synthetic_one_in_the_version_2_world() -> None:
+    from scgan_zoo.sources.synthetic import WORLD_V2_OPTIONS, SyntheticWorldConfig
+
+    v2, now = (load_yaml(REPO / "configs" / "data" / f"{n}.yaml")["data"] for n in ("synthetic_world_v2", "synthetic"))
+    world = v2["synthetic"].pop("world")
+    assert SyntheticWorldConfig(**world) == SyntheticWorldConfig(**WORLD_V2_OPTIONS) and set(world) == set(WORLD_V2_OPTIONS)
+    assert {**v2, "root": None} == {**now, "root": None} and v2["root"] != now["root"]
 
 
 # ---------------------------------------------------------------------- tiny end-to-end fit

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,14 +102,6 @@ def test_the_default_world_is_the_recorded_one_of_its_version():
     if WORLD_VERSION not in _FINGERPRINTS:
         pytest.fail(f"world version {WORLD_VERSION}: record its fingerprints of seeds 0-3 in _FINGERPRINTS")
     _assert_fingerprints(_FINGERPRINTS[WORLD_VERSION], SyntheticWorldConfig())
-
-
-def test_the_v2_config_file_holds_the_v2_options():
-    import yaml
-
-    world = yaml.safe_load((Path(__file__).resolve().parents[2] / "configs/data/synthetic_world_v2.yaml").read_text())["data"]["synthetic"]["world"]
-    assert SyntheticWorldConfig(**world) == SyntheticWorldConfig(**WORLD_V2_OPTIONS)
-    assert set(world) == set(WORLD_V2_OPTIONS)
 
 
 @pytest.mark.parametrize(

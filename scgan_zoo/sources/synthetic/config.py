@@ -39,7 +39,7 @@ WORLD_V2_OPTIONS: dict[str, Any] = {
     "arm_angle_jitter": 0.0,
 }
 """The fields whose defaults world version 3 changed, at their version 2 values: ``SyntheticWorldConfig(
-**WORLD_V2_OPTIONS)`` is version 2's default world, bit for bit (``configs/data/synthetic_world_v2.yaml``)."""
+**WORLD_V2_OPTIONS)`` is version 2's default world, bit for bit (``configs/data/synthetic_world_v2.yaml`` sets them)."""
 
 
 @dataclass(frozen=True)
