@@ -65,9 +65,15 @@ from benchmarks.world_gap import DEFAULT_AV2, GEOMETRY
 SCENARIOS = ("0a1e6f0a", "7fab2350", "adcf7d18")
 """The shared sample's scenarios (id prefixes) in the order of ``--split hash`` (train, val, test of fold 0)."""
 PRETRAINED = "scgan.l2_synthetic_2000steps"
-"""The synthetic checkpoint the fine-tuning starts from (SC-GAN-l2 at the CPU size, 2000 steps)."""
+"""The synthetic checkpoint the fine-tuning starts from by default (``--pretrained``; SC-GAN-l2 at the CPU size)."""
 ZOO_PREDICTORS = {"constant_velocity": None, "zoo_scgan_l2": PRETRAINED, "zoo_scgan": "scgan.synthetic_2000steps"}
-"""Untrained rows: the zoo's constant velocity and the synthetic checkpoints alone."""
+"""Untrained rows: the zoo's constant velocity and the synthetic checkpoints alone (``zoo_scgan_l2``: the one
+fine-tuning starts from, `zoo_predictors`)."""
+
+
+def zoo_predictors(pretrained: str = PRETRAINED) -> dict[str, str | None]:
+    """`ZOO_PREDICTORS` with ``zoo_scgan_l2`` the checkpoint the fine-tuning starts from."""
+    return {**ZOO_PREDICTORS, "zoo_scgan_l2": pretrained}
 SLOW = 2.0  # m/s at t_c: world_gap's slow targets
 MODEL_CONFIG = "configs/models/scgan_l2.yaml"
 CV_CONFIG = "configs/models/constant_velocity.yaml"
@@ -113,7 +119,7 @@ def jobs(opts: argparse.Namespace) -> list[tuple[int, str]]:
     """Every ``(fold, predictor)`` of the benchmark: the untrained rows of every fold, then per fold scratch and
     fine-tuning at the first of ``--finetune-lrs``, then the other rates fold by fold (so that a budget cut short
     leaves whole folds of the first pair; with ``--part`` the pair runs side by side)."""
-    untrained = [(k, name) for k in opts.folds for name in ZOO_PREDICTORS]
+    untrained = [(k, name) for k in opts.folds for name in zoo_predictors(opts.pretrained)]
     first = [(k, name) for k in opts.folds for name in ("scratch", finetune_name(opts.finetune_lrs[0]))]
     rest = [(k, finetune_name(lr)) for lr in opts.finetune_lrs[1:] for k in opts.folds]
     return untrained + first + rest
@@ -232,9 +238,10 @@ def run_job(fold: int, name: str, opts: argparse.Namespace) -> dict[str, Any]:
     tag = f"fold{fold}.{name}"
     work = opts.work_dir / tag
     path = opts.out / "runs" / f"{tag}.json"
-    trained = name not in ZOO_PREDICTORS
+    zoo = zoo_predictors(opts.pretrained)
+    trained = name not in zoo
     lr = opts.lr if name == "scratch" else (float(name.removeprefix("finetune_lr")) if trained else None)
-    args = fit_args(opts, data_root, work, lr, None if name == "scratch" else PRETRAINED) if trained else None
+    args = fit_args(opts, data_root, work, lr, None if name == "scratch" else opts.pretrained) if trained else None
     if path.is_file():
         old = json.loads(path.read_text())
         if old.get("fit_args") == args and old.get("steps") == (opts.steps if trained else None):
@@ -253,7 +260,7 @@ def run_job(fold: int, name: str, opts: argparse.Namespace) -> dict[str, Any]:
         fit_s, best = info["fit_seconds"], info["best_model_path"]
         rows = copy_training_log(work, path.with_suffix(".metrics.csv"))
         curve = validation_curve(path.with_suffix(".metrics.csv"), opts.select_metric) if rows else []
-    source = best if trained else ZOO_PREDICTORS[name]
+    source = best if trained else zoo[name]
     ev = eval_args(opts, data_root, work / "eval", source)
     t0 = time.perf_counter()
     cli = make_cli(ev, opts.threads)
@@ -263,7 +270,7 @@ def run_job(fold: int, name: str, opts: argparse.Namespace) -> dict[str, Any]:
     record = {
         "fold": fold, "predictor": name, "splits": split_scenarios, "seed": opts.seed,
         "steps": opts.steps if trained else None, "learning_rate": lr, "betas": list(opts.betas) if trained else None,
-        "init_from": (PRETRAINED if name != "scratch" else None) if trained else ZOO_PREDICTORS[name],
+        "init_from": (opts.pretrained if name != "scratch" else None) if trained else zoo[name],
         "select_metric": opts.select_metric if trained else None,
         "commands": {"data": convert_command(opts.av2_root, data_root, split_scenarios, opts.time_stride),
                      **({"fit": "python -m scgan_zoo fit " + " ".join(args)} if trained else {}),
@@ -327,9 +334,11 @@ def _mean(values: list[float | None]) -> float | None:
     return None if any(v is None for v in values) else sum(values) / len(values)
 
 
-LABELS = {"constant_velocity": "the zoo's `constant_velocity`", "zoo_scgan_l2": f"`{PRETRAINED}` alone",
-          "zoo_scgan": "`scgan.synthetic_2000steps` alone", "scratch": "SC-GAN-l2 from scratch",
-          "finetune": f"SC-GAN-l2 fine-tuned from `{PRETRAINED}`"}
+def labels(pretrained: str = PRETRAINED) -> dict[str, str]:
+    """The table's row labels, ``pretrained`` being the checkpoint the fine-tuning started from."""
+    return {"constant_velocity": "the zoo's `constant_velocity`", "zoo_scgan_l2": f"`{pretrained}` alone",
+            "zoo_scgan": "`scgan.synthetic_2000steps` alone", "scratch": "SC-GAN-l2 from scratch",
+            "finetune": f"SC-GAN-l2 fine-tuned from `{pretrained}`"}
 
 
 def _cell(metrics: dict[str, Any], key: str) -> str:
@@ -347,6 +356,8 @@ def table(results: dict[str, Any]) -> str:
     head = ("| predictor | " + " | ".join(label.replace("MR@6", "MR@6 (%)") for _, label in cols)
             + f" | val {sel} |")
     sep = "|---|" + "---:|" * (len(cols) + 1)
+    pretrained = results.get("pretrained", PRETRAINED)
+    names = labels(pretrained)
     parts = []
     for fold, v in results["folds"].items():
         s = v["splits"]
@@ -354,12 +365,12 @@ def table(results: dict[str, Any]) -> str:
                      f"(test samples: {next(iter(v['rows'].values()))['data_counts']['test']['samples']})\n")
         lines = [head, sep]
         for n, r in v["rows"].items():
-            label = LABELS[n] + (f" (lr {r['learning_rate']:g})" if n == "finetune" else "")
+            label = names[n] + (f" (lr {r['learning_rate']:g})" if n == "finetune" else "")
             lines.append(f"| {label} | " + " | ".join(_cell(r["metrics"], k) for k, _ in cols)
                          + f" | {_cell(r['val_metrics'], sel)} |")
         parts.append("\n".join(lines) + "\n")
     if results["mean"]:
-        lines = [head, sep] + [f"| {LABELS[n]} | " + " | ".join(_cell(m, k) for k, _ in cols)
+        lines = [head, sep] + [f"| {names[n]} | " + " | ".join(_cell(m, k) for k, _ in cols)
                                + f" | {_cell(m, 'val_' + sel)} |" for n, m in results["mean"].items()]
         parts.append(f"**Mean over folds {results['mean_over_folds']}** (the test scenario of each)\n")
         parts.append("\n".join(lines) + "\n")
@@ -367,7 +378,7 @@ def table(results: dict[str, Any]) -> str:
         beats = ", ".join(f"{k} {'yes' if ok else 'no'}" for k, ok in v["beats_cv"].items())
         parts.append(f"- {where}: best trained row on validation `{v['best']}`; against constant velocity: {beats}; "
                      f"fine-tuning beats scratch on min@6 ADE: {'yes' if v['finetune_beats_scratch_min_ade_6'] else 'no'}, "
-                     f"beats `{PRETRAINED}` alone: {'yes' if v['finetune_beats_zoo_min_ade_6'] else 'no'}")
+                     f"beats `{pretrained}` alone: {'yes' if v['finetune_beats_zoo_min_ade_6'] else 'no'}")
     return "\n".join(parts) + "\n"
 
 
@@ -402,7 +413,7 @@ def report(opts: argparse.Namespace) -> dict[str, Any]:
     results["verdict"] = verdict(results, opts.select_metric)
     results.update(what="the Argoverse 2 sample's scenarios rotated as folds: constant velocity, the synthetic "
                         "checkpoints alone, SC-GAN-l2 from scratch and fine-tuned from the synthetic checkpoint",
-                   pretrained=PRETRAINED, steps=opts.steps, seed=opts.seed, finetune_lrs=opts.finetune_lrs,
+                   pretrained=opts.pretrained, steps=opts.steps, seed=opts.seed, finetune_lrs=opts.finetune_lrs,
                    scratch_lr=opts.lr, select_metric=opts.select_metric, val_every=opts.val_every,
                    fit_seconds_total=round(sum(r["fit_seconds"] for r in records), 1), finished_utc=utc_now())
     write_text(opts.out / "results.json", json.dumps(results, indent=2) + "\n")
@@ -424,6 +435,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate from scratch (the synthetic checkpoint's)")
     p.add_argument("--finetune-lrs", type=float, nargs="+", default=[1e-4, 2e-5],
                    help="fine-tuning learning rates tried; the fold's val scenario picks one")
+    p.add_argument("--pretrained", default=PRETRAINED,
+                   help="zoo name or file the fine-tuning starts from (also the untrained zoo_scgan_l2 row)")
     p.add_argument("--betas", type=float, nargs=2, default=(0.5, 0.9))
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--select-metric", default="l2_min20_avg", help="validation metric of the best checkpoint")

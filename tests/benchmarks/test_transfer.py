@@ -179,3 +179,13 @@ def test_eval_args_name_the_predictor(tmp_path: Path) -> None:
     gan = transfer.eval_args(_opts(), tmp_path, tmp_path / "w", "x/best.ckpt")
     assert gan[:2] == ["--config", transfer.MODEL_CONFIG] and gan[-2:] == ["--model.init_args.init_from", "x/best.ckpt"]
     assert cv[cv.index("--data.root") + 1] == gan[gan.index("--data.root") + 1] == str(tmp_path)
+
+
+def test_pretrained_names_the_finetuning_start_and_its_untrained_row() -> None:
+    opts = _opts(folds=[1], finetune_lrs=[1e-4], pretrained="scgan.other")
+    assert transfer.zoo_predictors(opts.pretrained)["zoo_scgan_l2"] == "scgan.other"
+    assert transfer.zoo_predictors()["zoo_scgan_l2"] == transfer.PRETRAINED  # the default, as before
+    assert transfer.jobs(opts) == [(1, "constant_velocity"), (1, "zoo_scgan_l2"), (1, "zoo_scgan"), (1, "scratch"),
+                                   (1, "finetune_lr0.0001")]
+    names = transfer.labels("scgan.other")
+    assert "`scgan.other`" in names["finetune"] and "`scgan.other`" in names["zoo_scgan_l2"]
