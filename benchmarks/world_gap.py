@@ -68,7 +68,8 @@ STATIONARY = 0.5  # m/s at t_c
 TURN = np.pi / 6  # |final heading| above this: a turn within the future (30 degrees in 4 s)
 CURVED_LANE = 0.01  # 1/m: a lane whose mean curvature is above this bends (radius below 100 m)
 TURN_CLASSES = ("left_turn", "right_turn", "left_u_turn", "right_u_turn")
-MODELS = ("scgan.synthetic_2000steps", "scgan.l2_synthetic_2000steps", "gan_concat_scene.synthetic_2000steps")
+MODELS = ("scgan.synthetic_2000steps", "scgan.l2_synthetic_2000steps", "gan_concat_scene.synthetic_2000steps",
+          "scgan.l2_synthetic_world3")
 """The zoo's vehicle checkpoints trained on the synthetic world (the issue's table), run on both sides."""
 
 

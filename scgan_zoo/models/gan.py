@@ -363,6 +363,30 @@ register_pretrained(_synthetic_2000steps(
 
 
 register_pretrained(PretrainedCfg(
+    name="scgan.l2_synthetic_world3",
+    sha256="9e56c19bf5ed6a764371d6a0a3d937316e0e9811302ab5ba039415e84f69e211",
+    task="scgan_zoo.tasks.TrajectoryGAN",
+    trained_on="the built-in synthetic world, version 3 (red lights, lane changes, yielding, bent and angled roads; "
+               "benchmarks/synthetic_tables.yaml: 203 scenes, seed 0, every 10th step; 3555 training samples of 38 "
+               "scenes, val 5 scenes, test 160 scenes / 14945 samples), 64 x 64 raster at 1 m/px, 2-core CPU, one thread",
+    config="configs/models/scgan_l2.yaml + benchmarks/synthetic_tables.yaml with benchmarks/paper_tables.py "
+           "--cpu-networks --steps 2000 --batch-size 32 (its run record: "
+           "benchmarks/results/synthetic_tables_2000steps/runs/scgan_l2.seed0.json)",
+    generator_steps=2000,
+    # test split (160 scenes, 14945 samples), 20 samples per actor, measured with this file by paper_tables --export-best
+    metrics={
+        "l2_mean3_avg": 1.709, "l2_mean3_final": 4.292, "ord_mean3_avg": 0.077, "ord_mean3_final": 0.287,
+        "orfp_mean3_avg": 5.41, "orfp_mean3_final": 16.21, "l2_min3_avg": 1.348, "l2_min3_final": 3.324,
+        "l2_min20_avg": 1.020, "l2_min20_final": 2.408, "spread20_final": 1.215, "min20_over_mean3": 0.597,
+        "oracle_coverage20": 0.582, "oracle_precision20": 0.394,
+    },
+    notes="SC-GAN-l2 (variety loss 10, best of 3) at the CPU size of the 2000-step tables, trained on synthetic world "
+          "version 3 (the world's defaults since it; the other synthetic checkpoints saw version 1): seed 0, Adam "
+          "5e-4 / 5e-4 from the learning-rate search on validation, betas 0.5 / 0.9; the first run of issue 24's "
+          "re-run protocol. Expects 64 x 64 rasters at 1 m/px; not a paper-size model. " + _NOT_IN_PAPER,
+))
+
+register_pretrained(PretrainedCfg(
     name="scgan.l2_av2_sample_finetuned",
     sha256="3a46f998d4187d4aaee758d48d2fa915f6b81167fb969dee17a5c9c9db4a6dec",
     task="scgan_zoo.tasks.TrajectoryGAN",
