@@ -239,20 +239,27 @@ def test_init_from_a_name_or_a_file_starts_a_task_from_the_weights(exported, tmp
             assert torch.equal(fresh.model.state_dict()[k], v), (source, k)
 
 
-def test_the_argoverse_2_checkpoint_reproduces_its_card_on_its_held_out_scenario(av2_sample, tmp_path):
-    """`scgan.l2_av2_sample_finetuned`'s card metrics are its file's on the held-out scenario adcf7d18, converted
-    as the transfer benchmark converts it (the zoo's CPU geometry, the paper's time layout)."""
+@pytest.fixture(scope="module")
+def adcf7d18(av2_sample, tmp_path_factory):
+    """The shared sample's held-out scenario adcf7d18, converted as the transfer benchmark converts it."""
     from scgan_zoo.cli import main
-    from scgan_zoo.data import TrajectoryDataModule
 
-    out = tmp_path / "adcf7d18"
+    out = tmp_path_factory.mktemp("av2") / "adcf7d18"
     main(["data", "av2", "--root", str(av2_sample), "--out", str(out), "--split", "list", "--split_scenarios",
           "{test: [adcf7d18]}", "--scenes_per_shard", "1", "--time_stride", "1", "--raster_height", "64",
           "--raster_width", "64", "--raster_resolution", "1.0", "--raster_origin", "[10, 32]", "--field_height", "150",
           "--field_width", "100", "--field_resolution", "1.0", "--field_origin", "[50, 50]"])
-    name = "scgan.l2_av2_sample_finetuned"
+    return out
+
+
+@pytest.mark.parametrize("name", ["scgan.l2_av2_sample_finetuned", "scgan.l2_av2_sample_finetuned_world3"])
+def test_the_argoverse_2_checkpoints_reproduce_their_card_on_their_held_out_scenario(name, adcf7d18):
+    """An Argoverse 2 checkpoint's card metrics are its file's on the held-out scenario adcf7d18 (the zoo's CPU
+    geometry, the paper's time layout)."""
+    from scgan_zoo.data import TrajectoryDataModule
+
     task = zoo.load_pretrained(name)
-    dm = TrajectoryDataModule(root=str(out), batch_size=32, num_workers=0)
+    dm = TrajectoryDataModule(root=str(adcf7d18), batch_size=32, num_workers=0)
     trainer = lightning.Trainer(accelerator="cpu", logger=False, enable_progress_bar=False,
                                 enable_model_summary=False, enable_checkpointing=False)
     (metrics,) = trainer.test(task, datamodule=dm, verbose=False)
