@@ -386,66 +386,60 @@ register_pretrained(PretrainedCfg(
           "re-run protocol. Expects 64 x 64 rasters at 1 m/px; not a paper-size model. " + _NOT_IN_PAPER,
 ))
 
-register_pretrained(PretrainedCfg(
+def _av2_sample_finetuned(pretrained: str, record: str, what: str, **fields: Any) -> PretrainedCfg:
+    """An Argoverse 2 checkpoint of `benchmarks.transfer` fold 0: ``pretrained`` fine-tuned on scenario 0a1e6f0a of
+    the shared sample, selected on 7fab2350; ``record`` its run record, ``what`` opens the notes; ``fields`` holds
+    the entry's own name, hash and test metrics (the held-out scenario adcf7d18, 698 samples, 20 samples per actor,
+    measured with the file as `tests/test_zoo.py` does; constant velocity there: l2 min@20 2.558 m, ORFP 8.74 %,
+    min@6 ADE / FDE 2.558 / 6.021 m)."""
+    return PretrainedCfg(
+        task="scgan_zoo.tasks.TrajectoryGAN",
+        trained_on=f"{pretrained} fine-tuned on real Argoverse 2 data: scenario 0a1e6f0a of the shared three-scenario "
+                   "sample (268 samples; Argoverse 2 is CC BY-NC-SA 4.0, so are weights trained on it), selected on "
+                   "scenario 7fab2350; 64 x 64 raster at 1 m/px, origin (10, 32); the paper's time layout (0.4 s of "
+                   "history at 10 Hz, 8 points at 2 Hz to 4 s); 2-core CPU, one thread",
+        config=f"benchmarks/transfer.py --pretrained {pretrained}, fold 0 (its run record: {record}): "
+               f"configs/models/scgan_l2.yaml + configs/data/av2.yaml, --model.init_args.init_from {pretrained}, "
+               "Adam 2e-5 / 2e-5 (betas 0.5 / 0.9), 100 generator steps, the best validation l2 min@20 at step 20",
+        generator_steps=2020,
+        notes=f"{what} (benchmarks/README.md, 'Pretrain on the synthetic world, fine-tune on real roads'). Seen: one "
+              "real scenario of vehicles, buses and the other actors as neighbours; expects the zoo's CPU geometry, "
+              "not the paper's. " + _NOT_IN_PAPER,
+        **fields,
+    )
+
+
+register_pretrained(_av2_sample_finetuned(
+    "scgan.l2_synthetic_2000steps", "benchmarks/results/transfer/runs/fold0.finetune_lr2e-05.json",
+    "The zoo's Argoverse 2 checkpoint, pretrained on synthetic world version 1. On its held-out scenario it beats "
+    "constant velocity on min@6 ADE / FDE and l2 min@20 at a lower ORFP; over the three folds of the sample the "
+    "fine-tuned models' ORFP (5.7 %) is above constant velocity's (4.9 %), all of the excess on slow targets (< 2 m/s)",
     name="scgan.l2_av2_sample_finetuned",
     sha256="3a46f998d4187d4aaee758d48d2fa915f6b81167fb969dee17a5c9c9db4a6dec",
-    task="scgan_zoo.tasks.TrajectoryGAN",
-    trained_on="scgan.l2_synthetic_2000steps fine-tuned on real Argoverse 2 data: scenario 0a1e6f0a of the shared "
-               "three-scenario sample (268 samples; Argoverse 2 is CC BY-NC-SA 4.0, so are weights trained on it), "
-               "selected on scenario 7fab2350; 64 x 64 raster at 1 m/px, origin (10, 32); the paper's time layout "
-               "(0.4 s of history at 10 Hz, 8 points at 2 Hz to 4 s); 2-core CPU, one thread",
-    config="benchmarks/transfer.py fold 0 (its run record: benchmarks/results/transfer/runs/fold0.finetune_lr2e-05.json): "
-           "configs/models/scgan_l2.yaml + configs/data/av2.yaml, --model.init_args.init_from "
-           "scgan.l2_synthetic_2000steps, Adam 2e-5 / 2e-5 (betas 0.5 / 0.9), 100 generator steps, the best "
-           "validation l2 min@20 at step 20",
-    generator_steps=2020,
-    # test scenario adcf7d18 (698 samples), 20 samples per actor, measured with this file (`python -m scgan_zoo test
-    # ... --model.init_args.init_from scgan.l2_av2_sample_finetuned --model.init_args.leaderboard true`, the
-    # transfer benchmark's fold-0 data); constant velocity there: l2 min@20 2.558, ORFP 8.74 %, min@6 2.558 / 6.021
     metrics={
         "l2_mean3_avg": 2.094, "l2_mean3_final": 5.349, "ord_mean3_avg": 1.089, "ord_mean3_final": 2.273,
         "orfp_mean3_avg": 7.48, "orfp_mean3_final": 22.47, "l2_min3_avg": 1.779, "l2_min3_final": 4.551,
         "l2_min20_avg": 1.481, "l2_min20_final": 3.742, "spread20_final": 0.955, "min_ade_6": 1.537,
         "min_fde_6": 3.847, "miss_rate_6": 0.649, "brier_min_fde_6": 4.625,
     },
-    notes="The zoo's Argoverse 2 checkpoint (benchmarks/README.md, 'Pretrain on the synthetic world, fine-tune on "
-          "real roads'). On its held-out scenario it beats constant velocity on min@6 ADE / FDE and l2 min@20 at a "
-          "lower ORFP; over the three folds of the sample the fine-tuned models' ORFP (5.7 %) is above constant "
-          "velocity's (4.9 %), all of the excess on slow targets (< 2 m/s). Seen: one real scenario of vehicles, "
-          "buses and the other actors as neighbours; expects the zoo's CPU geometry, not the paper's. "
-          + _NOT_IN_PAPER,
 ))
 
-
-register_pretrained(PretrainedCfg(
+register_pretrained(_av2_sample_finetuned(
+    "scgan.l2_synthetic_world3", "benchmarks/results/transfer_world3/runs/fold0.finetune_lr2e-05.json",
+    "The zoo's Argoverse 2 checkpoint pretrained on synthetic world version 3. On its held-out scenario it beats "
+    "constant velocity on min@6 ADE / FDE and l2 min@20 at a lower ORFP, and scgan.l2_av2_sample_finetuned (world 1) "
+    "on min@6 ADE / FDE and l2 min@20 at about its ORFP (7.62 against 7.48 %); over the three folds of the sample the "
+    "fine-tuned models' ORFP (5.62 %) is above constant velocity's (4.90 %)",
     name="scgan.l2_av2_sample_finetuned_world3",
     sha256="ebe474c89a670d6b71f697cea17dce67e9d8f84093a3b70a1d13491fd4de96c6",
-    task="scgan_zoo.tasks.TrajectoryGAN",
-    trained_on="scgan.l2_synthetic_world3 (synthetic world version 3) fine-tuned on real Argoverse 2 data: scenario "
-               "0a1e6f0a of the shared three-scenario sample (268 samples; Argoverse 2 is CC BY-NC-SA 4.0, so are "
-               "weights trained on it), selected on scenario 7fab2350; 64 x 64 raster at 1 m/px, origin (10, 32); the "
-               "paper's time layout (0.4 s of history at 10 Hz, 8 points at 2 Hz to 4 s); 2-core CPU, one thread",
-    config="benchmarks/transfer.py --pretrained scgan.l2_synthetic_world3, fold 0 (its run record: "
-           "benchmarks/results/transfer_world3/runs/fold0.finetune_lr2e-05.json): configs/models/scgan_l2.yaml + "
-           "configs/data/av2.yaml, --model.init_args.init_from scgan.l2_synthetic_world3, Adam 2e-5 / 2e-5 "
-           "(betas 0.5 / 0.9), 100 generator steps, the best validation l2 min@20 at step 20",
-    generator_steps=2020,
-    # test scenario adcf7d18 (698 samples), 20 samples per actor, measured with this file (as for
-    # scgan.l2_av2_sample_finetuned); constant velocity there: l2 min@20 2.558, ORFP 8.74 %, min@6 2.558 / 6.021
     metrics={
         "l2_mean3_avg": 1.870, "l2_mean3_final": 4.640, "ord_mean3_avg": 1.015, "ord_mean3_final": 2.024,
         "orfp_mean3_avg": 7.62, "orfp_mean3_final": 21.40, "l2_min3_avg": 1.527, "l2_min3_final": 3.709,
         "l2_min20_avg": 1.206, "l2_min20_final": 2.827, "spread20_final": 1.185, "min_ade_6": 1.268,
         "min_fde_6": 2.948, "miss_rate_6": 0.484, "brier_min_fde_6": 3.699,
     },
-    notes="The zoo's Argoverse 2 checkpoint pretrained on synthetic world version 3 (benchmarks/README.md, 'Pretrain "
-          "on the synthetic world, fine-tune on real roads'). On its held-out scenario it beats constant velocity on "
-          "min@6 ADE / FDE and l2 min@20 at a lower ORFP, and scgan.l2_av2_sample_finetuned (pretrained on world 1) "
-          "on min@6 ADE / FDE and l2 min@20 at about its ORFP (7.62 against 7.48 %); over the three folds of the "
-          "sample the fine-tuned models' ORFP (5.62 %) is above constant velocity's (4.90 %). Seen: one real "
-          "scenario of vehicles, buses and the other actors as neighbours; expects the zoo's CPU geometry, not the "
-          "paper's. " + _NOT_IN_PAPER,
 ))
+
 
 @register_model(tiny=SCGAN_TINY)
 def scgan_1channel(**kwargs: Any) -> SCGAN:
