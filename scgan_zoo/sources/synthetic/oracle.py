@@ -66,7 +66,7 @@ from scgan_zoo.schema import TRACK_DT, TimeLayout
 from scgan_zoo.sources.synthetic.config import SyntheticWorldConfig
 from scgan_zoo.sources.synthetic.layout import Layout, Transform
 from scgan_zoo.sources.synthetic.simulation import Sim, _connector_of, _Traffic, simulated_states
-from scgan_zoo.sources.synthetic.traffic import DRAW, GRID, Agent, draw_vehicle
+from scgan_zoo.sources.synthetic.traffic import DRAW, GRID, Agent, draw_vehicle, stop_position
 from scgan_zoo.sources.synthetic.world import SyntheticWorld, generate_world, simulated_traffic
 
 ACCEL_NOISE_FLOOR = 0.05
@@ -234,9 +234,9 @@ class SyntheticOracle:
                 drawn = draw_vehicle(rng, self.world_config, self.layout, self._routes, self.layout.arms[arm_k], lane,
                                       maneuver=maneuver if pinned == _MANEUVER else None,
                                       bus=orig.object_type == "bus", lane_change=change)
-                # whether the stop line holds it is kept, its stop position is on the draw's route (`draw_vehicle`'s
-                # rule): a route with another lane change (or none) reaches the stop line at another arc length
-                stop_s = drawn.route.stop_s - 0.5 * orig.length - 0.5 if math.isfinite(orig.stop_s) else math.nan
+                # whether the stop line holds it is kept, its stop position is on the draw's route: a route with
+                # another lane change (or none) reaches the stop line at another arc length
+                stop_s = stop_position(drawn.route, orig.length) if math.isfinite(orig.stop_s) else math.nan
                 agents.append(replace(drawn, length=orig.length, width=orig.width, lateral_offset=orig.lateral_offset,
                                       stop_s=stop_s))
             self._cache[key] = _Draws(self.agents, target, agents, self.layout)

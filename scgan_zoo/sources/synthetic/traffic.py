@@ -228,6 +228,12 @@ LANE_CHANGE_MARGIN = 10.0  # metres before the stop line by which a lane change 
 _MIN_CHANGE_LENGTH = 10.0  # metres: the shortest lateral move
 
 
+def stop_position(route: Route, length: float) -> float:
+    """Where a vehicle of ``length`` (m) stops on ``route``: its centre's arc length, half its length and 0.5 m
+    short of the stop line."""
+    return route.stop_s - 0.5 * length - 0.5
+
+
 def draw_vehicle(rng: np.random.Generator, cfg: SyntheticWorldConfig, layout: Layout, cache: dict[int, Route],
                  arm: Arm, lane: int, maneuver: str | None = None, bus: bool | None = None,
                  lane_change: LaneChange | None | str = DRAW) -> Agent:
@@ -281,7 +287,7 @@ def draw_vehicle(rng: np.random.Generator, cfg: SyntheticWorldConfig, layout: La
     t_entry = 0.0
     if s_entry < 0.0:
         s_entry, t_entry = 0.0, -s_entry / v_entry
-    stop_at = route.stop_s - 0.5 * float(length) - 0.5
+    stop_at = stop_position(route, float(length))
     # A vehicle that starts too close to the line to stop comfortably rolls through (a stop sign or a red light).
     red_until = layout.red_until.get(arm.k, 0.0)
     stop = (arm.stop_sign or red_until > 0) and stop_at - s_entry > v_entry**2 / (2 * b_comf)
